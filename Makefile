@@ -1,0 +1,43 @@
+# dava: the README's commands. Every target bootstraps .venv through `install`.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+
+PACKAGES := packages/sim packages/core packages/baselines
+INSTALL_INPUTS := constraints.txt pyproject.toml $(addsuffix /pyproject.toml,$(PACKAGES))
+
+.PHONY: install table test collect lint bench ui clean
+
+install: $(STAMP)
+
+# Re-runs only when a pyproject or the constraints change: a second `make install` installs nothing.
+$(STAMP): $(INSTALL_INPUTS)
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -c constraints.txt torch
+	$(BIN)/python -m pip install --quiet -c constraints.txt \
+	  $(foreach p,$(PACKAGES),-e $(p)) -e '.[dev]'
+	@touch $(STAMP)
+	@echo "dava: .venv ready"
+
+table: install
+	$(BIN)/python -m dava_sim.table
+
+collect: install
+	$(BIN)/dava-collect
+
+test: install
+	$(BIN)/python -m pytest
+
+lint: install
+	$(BIN)/ruff check packages tests benchmarks
+
+bench: install
+	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf outputs multirun .pytest_cache

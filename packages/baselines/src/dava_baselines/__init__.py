@@ -1,0 +1,1 @@
+"""dava_baselines."""

@@ -1,0 +1,6 @@
+"""Shared test set-up: headless rendering before anything imports MuJoCo."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
