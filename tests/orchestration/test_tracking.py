@@ -1,0 +1,165 @@
+"""MLflow helpers against a real sqlite store: cells, params, failures, parallel writers,
+unreachable servers."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import socket
+import time
+from pathlib import Path
+
+import pytest
+from dava_core import tracking as tr
+
+CFG = {"model": {"name": "active_layered", "heads": 4}, "seed": 0, "trainer": {"lr": 1e-3},
+       "paths": {"root": "/somewhere"}, "tracking": {"uri": None}}
+
+
+def test_default_uri_is_sqlite_under_the_repo(monkeypatch: pytest.MonkeyPatch,
+                                               tmp_path: Path) -> None:
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    monkeypatch.setenv("DAVA_HOME", str(tmp_path))
+    assert tr.resolve_tracking_uri() == f"sqlite:///{tmp_path}/mlruns/mlflow.db"
+    assert tr.artifact_root(tr.resolve_tracking_uri()) == (tmp_path / "mlruns/artifacts").as_uri()
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://example:5000")
+    assert tr.resolve_tracking_uri() == "http://example:5000"
+    assert tr.resolve_tracking_uri("sqlite:////x.db") == "sqlite:////x.db"
+    monkeypatch.delenv("DAVA_HOME")
+    assert (tr.repo_root() / "packages" / "core").is_dir()
+
+
+def test_cell_new_then_skip_then_resume(tracking_uri: str) -> None:
+    client = tr.connect(tracking_uri)
+    cell = tr.open_cell(client, "exp", model="active_layered", seed=0, cfg=CFG, preset="smoke",
+                        sweep="table1", dataset_checksum="abc")
+    assert cell.action == "new"
+    run = client.get_run(cell.run_id)
+    assert run.info.run_name == "active_layered-s0"
+    assert run.data.tags[tr.TAG_PRESET] == "smoke"
+    assert run.data.tags[tr.TAG_DATASET_CHECKSUM] == "abc"
+    assert len(run.data.tags[tr.TAG_GIT_COMMIT]) in (40, len("unknown"))
+    assert run.data.params["model.heads"] == "4"
+    # A job killed mid-training (still RUNNING) is resumed into the same run.
+    again = tr.open_cell(client, "exp", model="active_layered", seed=0, cfg=CFG)
+    assert (again.action, again.run_id) == ("resume", cell.run_id)
+    tr.finish_run(client, cell.run_id)
+    # Paths and tracking settings do not change the cell; the learning rate does.
+    moved = {**CFG, "paths": {"root": "/elsewhere"}}
+    assert tr.find_finished_run(client, cell.experiment_id, "active_layered", 0,
+                                tr.config_hash(moved)).info.run_id == cell.run_id
+    skip = tr.open_cell(client, "exp", model="active_layered", seed=0, cfg=moved)
+    assert (skip.action, skip.run_id) == ("skip", cell.run_id)
+    other = tr.open_cell(client, "exp", model="active_layered", seed=0,
+                         cfg={**CFG, "trainer": {"lr": 1e-4}})
+    assert other.action == "new" and other.run_id != cell.run_id
+    assert tr.open_cell(client, "exp", model="active_layered", seed=1, cfg=CFG).action == "new"
+
+
+def test_many_and_long_params_are_batched(tracking_uri: str) -> None:
+    client = tr.connect(tracking_uri)
+    exp = tr.get_or_create_experiment(client, "exp")
+    run = client.create_run(exp)
+    cfg = {"g": {f"p{i}": i for i in range(650)}, "long": "x" * 10_000, "lst": [1, 2]}
+    assert tr.log_params(client, run.info.run_id, cfg) == 652
+    params = client.get_run(run.info.run_id).data.params
+    assert len(params) == 652 and params["g.p649"] == "649" and params["lst"] == "[1, 2]"
+    assert params["long"].endswith("[truncated]") and len(params["long"]) <= 6000
+
+
+def test_failed_job_is_marked_and_the_next_is_unaffected(tracking_uri: str) -> None:
+    client = tr.connect(tracking_uri)
+    bad = tr.open_cell(client, "exp", model="vanilla_fcn", seed=0, cfg=CFG)
+    with pytest.raises(ValueError), tr.run_guard(client, bad.run_id):
+        raise ValueError("loss is nan at epoch 3")
+    run = client.get_run(bad.run_id)
+    assert run.info.status == "FAILED"
+    assert run.data.tags[tr.TAG_ERROR].startswith("ValueError: loss is nan at epoch 3")
+    # FAILED is not resumed: the rerun gets a fresh run; nothing leaks into it.
+    good = tr.open_cell(client, "exp", model="vanilla_fcn", seed=0, cfg=CFG)
+    assert good.action == "new" and good.run_id != bad.run_id
+    with tr.run_guard(client, good.run_id):
+        tr.log_metrics(client, good.run_id, {"val/loss_joint": 0.5}, step=1)
+    assert client.get_run(good.run_id).info.status == "FINISHED"
+    assert tr.TAG_ERROR not in client.get_run(good.run_id).data.tags
+
+
+def test_killed_run_resumes_by_id(tracking_uri: str) -> None:
+    client = tr.connect(tracking_uri)
+    cell = tr.open_cell(client, "exp", model="passive_single", seed=2, cfg=CFG)
+    with pytest.raises(KeyboardInterrupt), tr.run_guard(client, cell.run_id):
+        raise KeyboardInterrupt
+    assert client.get_run(cell.run_id).info.status == "KILLED"
+    assert tr.resume_run(client, cell.run_id).info.status == "RUNNING"
+    tr.finish_run(client, cell.run_id)
+    with pytest.raises(tr.TrackingError, match="FINISHED"):
+        tr.resume_run(client, cell.run_id)
+
+
+def test_success_metric_names() -> None:
+    assert tr.success_metric("dragging", "rate") == "success/dragging/rate"
+    assert tr.success_metrics({"picking": (27, 30)}) == {
+        "success/picking/count": 27.0, "success/picking/trials": 30.0,
+        "success/picking/rate": 0.9}
+    with pytest.raises(ValueError, match="motions"):
+        tr.success_metric("pushing", "rate")  # type: ignore[arg-type]
+
+
+EPOCHS = 25
+
+
+def _job(uri: str, seed: int) -> None:
+    client = tr.connect(uri)
+    cell = tr.open_cell(client, "parallel", model="active_layered", seed=seed, cfg=CFG)
+    with tr.run_guard(client, cell.run_id):
+        for epoch in range(EPOCHS):
+            tr.log_metrics(client, cell.run_id, {"train/loss": 1.0 / (epoch + 1),
+                                                 "val/loss_joint": 2.0 / (epoch + 1)}, step=epoch)
+        tr.log_metrics(client, cell.run_id, tr.success_metrics({"picking": (seed, 30)}))
+
+
+def test_four_parallel_processes_lose_nothing(fresh_tracking_uri: str) -> None:
+    tracking_uri = fresh_tracking_uri
+    # Processes start together on a fresh database: they also race to create its tables.
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=_job, args=(tracking_uri, s)) for s in range(4)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(90)
+    assert [p.exitcode for p in procs] == [0, 0, 0, 0]
+    client = tr.connect(tracking_uri)
+    exp = client.get_experiment_by_name("parallel")
+    runs = client.search_runs([exp.experiment_id])
+    assert sorted(r.info.run_name for r in runs) == [f"active_layered-s{s}" for s in range(4)]
+    for r in runs:
+        assert r.info.status == "FINISHED"
+        for key in ("train/loss", "val/loss_joint"):
+            assert [m.step for m in client.get_metric_history(r.info.run_id, key)] == list(
+                range(EPOCHS))
+        assert r.data.metrics["success/picking/count"] == int(r.data.tags[tr.TAG_SEED])
+
+
+def test_unreachable_server_fails_fast_with_the_fix() -> None:
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    start = time.monotonic()
+    with pytest.raises(tr.TrackingError, match=rf"127\.0\.0\.1:{port}.*unreachable.*mlflow server"):
+        tr.connect(f"http://127.0.0.1:{port}")
+    assert time.monotonic() - start < 5
+
+
+def test_silent_server_times_out() -> None:
+    with socket.socket() as s:  # accepts connections (backlog) but never answers
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        uri = f"http://127.0.0.1:{s.getsockname()[1]}"
+        start = time.monotonic()
+        with pytest.raises(tr.TrackingError, match="unreachable"):
+            tr.check_tracking_uri(uri, timeout_s=0.5)
+        assert time.monotonic() - start < 3
+
+
+def test_plain_file_store_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(tr.TrackingError, match="sqlite"):
+        tr.check_tracking_uri(str(tmp_path / "mlruns"))
