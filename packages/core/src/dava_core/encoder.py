@@ -1,0 +1,38 @@
+"""FCN1 / FCN2 of the attention module (paper Section IV-C): 3 conv layers, kernel 3, stride 2.
+
+With 64x64 inputs and padding 1 the maps are 32, 16 then 8 pixels a side (H = W = 8).
+FCN1 gives the key K with ``q_dim`` channels per head, FCN2 the feature value V_feat with
+``v_dim`` channels per head; the last layer is linear so K.Q and V can take either sign.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torch import Tensor, nn
+
+
+class FCN(nn.Module):
+    """``(B, 3, H, W)`` in [0, 1] -> ``(B, out_channels, ~H/8, ~W/8)``."""
+
+    def __init__(
+        self,
+        out_channels: int,
+        hidden: Sequence[int] = (30, 30),
+        kernel: int = 3,
+        stride: int = 2,
+        in_channels: int = 3,
+    ) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        chans = [in_channels, *hidden, out_channels]
+        for i, (cin, cout) in enumerate(zip(chans[:-1], chans[1:], strict=True)):
+            layers.append(nn.Conv2d(cin, cout, kernel, stride, padding=kernel // 2))
+            if i < len(chans) - 2:
+                # LeakyReLU(0.3) as in the lab's models: no dead units on a tiny dataset.
+                layers.append(nn.LeakyReLU(0.3))
+        self.net = nn.Sequential(*layers)
+        self.out_channels = out_channels
+
+    def forward(self, image: Tensor) -> Tensor:
+        return self.net(image)

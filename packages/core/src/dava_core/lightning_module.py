@@ -1,0 +1,126 @@
+"""``SequenceLightningModule``: the Lightning base every dava model (baselines included) extends.
+
+Subclass contract (two methods; everything else - optimiser, logging, normaliser, checkpoint
+metadata, the closed-loop policy - comes from the base)::
+
+    class MyModule(SequenceLightningModule):
+        def build_model(self, cfg: dict) -> nn.Module:
+            # cfg is the ``model=`` dict given to the constructor (saved in hparams).
+            # The returned module must implement the StepModel protocol (dava_core.policy):
+            #   init_state(batch_size) -> state
+            #   step(image (B,3,H,W) in [0,1], joint (B,J) normalised, state)
+            #       -> ({"joint": (B,J) next joint normalised, optional "coords" (B,N,2),
+            #            "heatmaps" (B,N,h,w), ...}, state)
+            return MyNet(cfg, self.joint_dim)
+
+        def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+            # batch: see dava_core.data (image, joint, joint_in, mask, neutral, length).
+            # Return the weighted total under "loss" plus any terms to log (unweighted).
+            # Use dava_core.loss.masked_mse so padded steps never count.
+            ...
+
+    register_model("my_model", MyModule)   # dava_core.registry; then fit_model("my_model", ...)
+
+Constructor arguments (all plain types: hparams must load with ``torch.load(weights_only=True)``):
+``model_name`` (the registry name, filled in by ``build_module``), ``joint_dim``, ``model`` and
+``loss`` config dicts, ``lr`` (Adam), ``normalizer`` (``Normalizer.to_dict()`` of the training
+split) and ``image_size`` ([H, W], informative). Subclasses read ``self.loss_cfg`` (a dict).
+
+Logged per epoch: ``train/<key>`` and ``val/<key>`` for every key of ``compute_losses``.
+Gradient clipping is a Trainer setting (``gradient_clip_val``), see ``dava_core.train``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+
+from dava_core.normalize import Normalizer
+
+CHECKPOINT_FORMAT = 1
+_META_KEY = "dava"
+
+
+class SequenceLightningModule(L.LightningModule):
+    """Base for sequence models trained teacher-forced over whole padded demonstrations."""
+
+    def __init__(
+        self,
+        model_name: str,
+        joint_dim: int,
+        model: dict[str, Any] | None = None,
+        loss: dict[str, Any] | None = None,
+        lr: float = 1e-3,
+        normalizer: dict[str, Any] | None = None,
+        image_size: Sequence[int] | None = None,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters({
+            "model_name": str(model_name),
+            "joint_dim": int(joint_dim),
+            "model": dict(model or {}),
+            "loss": dict(loss or {}),
+            "lr": float(lr),
+            "normalizer": dict(normalizer) if normalizer is not None else None,
+            "image_size": [int(v) for v in image_size] if image_size is not None else None,
+        })
+        self.model_name = str(model_name)
+        self.joint_dim = int(joint_dim)
+        self.loss_cfg: dict[str, Any] = dict(loss or {})
+        self.normalizer = (Normalizer.from_dict(normalizer) if normalizer is not None
+                           else Normalizer.identity(self.joint_dim))
+        if self.normalizer.joint_dim != self.joint_dim:
+            raise ValueError(f"normalizer has {self.normalizer.joint_dim} joints, "
+                             f"joint_dim is {self.joint_dim}")
+        self.model = self.build_model(dict(model or {}))
+
+    # ------------------------------------------------------------------ the contract
+    def build_model(self, cfg: dict[str, Any]) -> nn.Module:
+        """Return the nn.Module (StepModel protocol) built from the ``model`` config dict."""
+        raise NotImplementedError
+
+    def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Return ``{"loss": weighted total, "<term>": unweighted term, ...}`` for a batch."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ Lightning plumbing
+    def _shared_step(self, batch: dict[str, Tensor], stage: str) -> Tensor:
+        losses = self.compute_losses(batch)
+        if "loss" not in losses:
+            raise KeyError(f"{type(self).__name__}.compute_losses must return a 'loss' key, "
+                           f"got {sorted(losses)}")
+        bsz = int(batch["mask"].shape[0])
+        for key, value in losses.items():
+            self.log(f"{stage}/{key}", value.detach(), on_step=False, on_epoch=True,
+                     batch_size=bsz, prog_bar=(key in ("loss", "loss_joint")))
+        return losses["loss"]
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        return self._shared_step(batch, "train")
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        return self._shared_step(batch, "val")
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam(self.parameters(), lr=self.hparams["lr"])
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # Lets load_policy refuse a checkpoint whose registry name now builds another class.
+        cls = type(self)
+        checkpoint[_META_KEY] = {"format": CHECKPOINT_FORMAT,
+                                 "class": f"{cls.__module__}.{cls.__qualname__}",
+                                 "model_name": self.model_name}
+
+    # ------------------------------------------------------------------ conveniences
+    def init_state(self, batch_size: int) -> Any:
+        return self.model.init_state(batch_size)
+
+    def policy(self, device: str | torch.device | None = None) -> Any:
+        """This module as a closed-loop :class:`dava_core.policy.ModelPolicy` (raw units)."""
+        from dava_core.policy import ModelPolicy
+
+        return ModelPolicy(self, device if device is not None else self.device)

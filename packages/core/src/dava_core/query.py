@@ -1,0 +1,47 @@
+"""Query sources for the attention (paper Section III-D and the Passive ablation).
+
+Active: Q^t = MLP(h^{t-1}) with h the previous shared (or single) LSTM hidden state; at t = 0
+h is the zero vector (the predictor's initial state), so Q^0 = MLP(0).
+Passive: one learned query per head, independent of the model's state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+
+
+class ActiveQuery(nn.Module):
+    """MLP ``{300, 100, 60, q_dim*N}``: ``(B, state_dim)`` -> ``(B, N, q_dim)``."""
+
+    depends_on_state = True
+
+    def __init__(self, state_dim: int, heads: int, q_dim: int,
+                 hidden: Sequence[int] = (300, 100, 60)) -> None:
+        super().__init__()
+        dims = [state_dim, *hidden]
+        layers: list[nn.Module] = []
+        for a, b in zip(dims[:-1], dims[1:], strict=True):
+            layers += [nn.Linear(a, b), nn.LeakyReLU(0.3)]
+        layers.append(nn.Linear(dims[-1], heads * q_dim))  # linear: Q may take either sign
+        self.net = nn.Sequential(*layers)
+        self.heads, self.q_dim = heads, q_dim
+
+    def forward(self, h: Tensor) -> Tensor:
+        return self.net(h).reshape(h.shape[0], self.heads, self.q_dim)
+
+
+class PassiveQuery(nn.Module):
+    """A learned ``(N, q_dim)`` query, broadcast over the batch; ignores ``h``."""
+
+    depends_on_state = False
+
+    def __init__(self, state_dim: int, heads: int, q_dim: int, **_: object) -> None:
+        super().__init__()
+        # N(0, 1): distinct heads from the start, else identical heads stay identical.
+        self.query = nn.Parameter(torch.randn(heads, q_dim))
+
+    def forward(self, h: Tensor) -> Tensor:
+        return self.query.unsqueeze(0).expand(h.shape[0], -1, -1)

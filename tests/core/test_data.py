@@ -1,0 +1,88 @@
+"""DemoDataModule: padding + mask, normalisation from the training split, augmentation, errors."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from dava_core.data import AugmentConfig, DemoDataModule, augment_batch
+from dava_core.normalize import Normalizer
+from dava_sim.dataset import DatasetError
+
+
+def test_batches_pad_to_longest_with_mask(make_dataset) -> None:
+    dm = DemoDataModule(make_dataset(lengths=(12, 8, 10)), batch_size=3, shuffle=False)
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["image"].shape == (3, 12, 3, 16, 16) and batch["image"].dtype == torch.float32
+    assert 0.0 <= batch["image"].min() and batch["image"].max() <= 1.0
+    assert batch["joint"].shape == (3, 12, 8)
+    assert batch["length"].tolist() == [12, 8, 10]
+    assert batch["mask"].sum(1).tolist() == [12, 8, 10]
+    assert not batch["mask"][1, 8:].any() and batch["mask"][1, :8].all()
+    assert torch.equal(batch["joint"], batch["joint_in"])  # augmentation off by default
+    assert batch["neutral"][0, 0] and not batch["neutral"][1, 9]  # padding is never neutral
+    assert dm.neutral_index == 0 and dm.joint_dim == 8 and dm.image_size == (16, 16)
+
+
+def test_normalizer_fits_train_split_and_inverts(make_dataset) -> None:
+    dm = DemoDataModule(make_dataset(), joint_range=(0.1, 0.9))
+    dm.setup()
+    joints = np.concatenate([it["joint"].numpy() for it in dm.train_set.items])
+    np.testing.assert_allclose(joints.min(0), 0.1, atol=1e-6)
+    np.testing.assert_allclose(joints.max(0), 0.9, atol=1e-6)
+    raw = np.random.default_rng(0).normal(size=(50, 8)).astype(np.float32)
+    norm = dm.normalizer
+    back = norm.denormalize_joint_np(norm.normalize_joint_np(raw))
+    np.testing.assert_allclose(back, raw, rtol=0, atol=1e-9)
+    t = torch.from_numpy(raw)
+    torch.testing.assert_close(norm.denormalize_joint(norm.normalize_joint(t)), t,
+                               rtol=0, atol=1e-5)
+    again = Normalizer.from_dict(norm.to_dict())  # plain-list round trip is exact
+    assert torch.equal(again.joint_min, norm.joint_min) and again.lo == norm.lo
+
+
+def test_constant_joint_does_not_divide_by_zero() -> None:
+    joints = np.zeros((5, 2), np.float32)
+    joints[:, 1] = np.arange(5)
+    norm = Normalizer.fit(joints)
+    out = norm.normalize_joint_np(joints)
+    assert np.isfinite(out).all() and np.allclose(out[:, 0], 0.1)
+    np.testing.assert_allclose(norm.denormalize_joint_np(out), joints, atol=1e-9)
+
+
+def test_augmentation_changes_inputs_not_targets(make_dataset) -> None:
+    dm = DemoDataModule(make_dataset(), augment={"brightness": 0.1, "contrast": 0.1,
+                                                 "image_noise": 0.02, "joint_noise": 0.01})
+    dm.setup()
+    clean = DemoDataModule(make_dataset(name="b.h5"), shuffle=False)
+    clean.setup()
+    batch = next(iter(clean.train_dataloader()))
+    aug = augment_batch(batch, dm.augment, torch.Generator().manual_seed(0))
+    assert not torch.equal(aug["image"], batch["image"])
+    assert 0 <= aug["image"].min() and aug["image"].max() <= 1
+    assert torch.equal(aug["joint"], batch["joint"])
+    assert not torch.equal(aug["joint_in"], batch["joint"])
+    assert not AugmentConfig().enabled
+
+
+def test_wrong_schema_version_is_a_clear_error(make_dataset) -> None:
+    path = make_dataset()
+    with h5py.File(path, "r+") as f:
+        f.attrs["schema_version"] = 99
+    with pytest.raises(DatasetError, match="schema version 99.*dava-collect"):
+        DemoDataModule(path).setup()
+
+
+def test_missing_key_is_a_clear_error(make_dataset) -> None:
+    path = make_dataset()
+    with h5py.File(path, "r+") as f:
+        del f["train/ep_0001/joint"]
+    with pytest.raises(DatasetError, match=r"ep_0001.*lacks \['joint'\]"):
+        DemoDataModule(path).setup()
+
+
+def test_missing_file_is_a_clear_error(tmp_path) -> None:
+    with pytest.raises(DatasetError, match="does not exist"):
+        DemoDataModule(tmp_path / "nope.h5").setup()

@@ -1,0 +1,177 @@
+"""The attention family: shapes, attention invariants, Active vs Passive, forward == step,
+fused == reference predictor, masked loss invariance to padding."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from dava_core.attention import position_grid
+from dava_core.loss import LossConfig, bidirectional_loss
+from dava_core.model import VARIANTS, ModelConfig, VisuomotorAttentionModel
+from dava_core.predictor import LayeredPredictor, SinglePredictor
+
+B, T, S, J = 2, 6, 16, 8
+NAMES = list(VARIANTS)
+
+
+def make(name: str, seed: int = 0, **over) -> VisuomotorAttentionModel:
+    torch.manual_seed(seed)
+    cfg = ModelConfig.from_dict({**VARIANTS[name].to_dict(), **over})
+    return VisuomotorAttentionModel(cfg, J)
+
+
+def inputs(seed: int = 1, t: int = T) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(B, t, 3, S, S, generator=g), torch.rand(B, t, J, generator=g)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_shapes_and_attention_invariants(name: str) -> None:
+    model = make(name)
+    out = model(*inputs())
+    n, v, q = 4, 10, 10
+    h = w = S // 8  # three stride-2 convs
+    assert out["joint"].shape == (B, T, J)
+    assert out["feat_pred"].shape == out["feat"].shape == (B, T, n, v)
+    assert out["coord_pred"].shape == out["coords"].shape == (B, T, n, 2)
+    assert out["heatmaps"].shape == (B, T, n, h, w)
+    assert out["query"].shape == (B, T, n, q)
+    torch.testing.assert_close(out["heatmaps"].sum((-1, -2)), torch.ones(B, T, n))
+    assert (out["heatmaps"] >= 0).all()
+    assert (out["coords"] >= 0).all() and (out["coords"] <= 1).all()
+
+
+def test_paper_sizes_on_64x64() -> None:
+    model = make("active_layered")
+    img = torch.rand(1, 3, 64, 64)
+    k, v, hw = model.encode(img)
+    assert hw == (8, 8) and k.shape == (1, 4, 10, 64) and v.shape == (1, 4, 64, 10)
+    mlp = [m.out_features for m in model.query.net if isinstance(m, torch.nn.Linear)]
+    assert mlp == [300, 100, 60, 40]
+    cells = model.predictor.bank.cells
+    assert [cells[c].hidden_size for c in ("feat", "coord", "joint", "shared")] == [30, 30, 30, 20]
+
+
+def test_position_grid_is_pixel_centres_x_col_y_row() -> None:
+    g = position_grid(2, 4)
+    assert torch.allclose(g[0], torch.tensor([0.125, 0.25]))
+    assert torch.allclose(g[3], torch.tensor([0.875, 0.25]))  # row 0, last column
+    assert torch.allclose(g[4], torch.tensor([0.125, 0.75]))  # row 1
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_query_depends_on_shared_state_only_when_active(name: str) -> None:
+    model = make(name)
+    img, joint = inputs(t=1)
+    state0 = model.init_state(B)
+    h, c = state0
+    h2 = h.clone()
+    sl = model.predictor.bank.offset[model.predictor.query_cell]
+    width = model.predictor.query_state_dim
+    h2[:, sl:sl + width] = torch.randn(B, width) * 3  # a different h_shared (or h)
+    with torch.no_grad():
+        out0, _ = model.step(img[:, 0], joint[:, 0], state0)
+        out1, _ = model.step(img[:, 0], joint[:, 0], (h2, c))
+    dq = (out0["query"] - out1["query"]).abs().max()
+    dc = (out0["coords"] - out1["coords"]).abs().max()
+    if name.startswith("active"):
+        assert dq > 1e-3 and dc > 1e-5
+    else:
+        assert dq == 0 and dc == 0
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_closed_loop_step_reproduces_teacher_forced_forward(name: str) -> None:
+    model = make(name).eval()
+    img, joint = inputs()
+    with torch.no_grad():
+        full = model(img, joint)
+        state = model.init_state(B)
+        steps = []
+        for t in range(T):
+            out, state = model.step(img[:, t], joint[:, t], state)
+            steps.append(out)
+    for key, value in full.items():
+        stacked = torch.stack([s[key] for s in steps], 1)
+        torch.testing.assert_close(stacked, value, rtol=1e-5, atol=1e-5, msg=key)
+
+
+@pytest.mark.parametrize("shared_input", ["previous", "current"])
+def test_fused_layered_step_equals_equations(shared_input: str) -> None:
+    torch.manual_seed(0)
+    for pred in (LayeredPredictor(40, 8, J, shared_input=shared_input), SinglePredictor(40, 8, J)):
+        bank = pred.bank
+        fused = bank.fused()
+        s1 = s2 = pred.init_state(B, torch.zeros(1))
+        for _ in range(4):
+            f, c, j = torch.randn(B, 40), torch.rand(B, 8), torch.rand(B, J)
+            s1 = bank.step(f, c, bank.project_joint(j, fused), s1, fused)
+            s2 = bank.step_reference(f, c, j, s2)
+            torch.testing.assert_close(s1, s2, rtol=1e-5, atol=1e-5)
+
+
+def test_layered_shared_lstm_reads_previous_modal_state() -> None:
+    """Eq. 5: h_shared^t depends on h_modal^{t-1}, so the first input cannot reach it."""
+    torch.manual_seed(0)
+    pred = LayeredPredictor(40, 8, J)
+    st = pred.init_state(1, torch.zeros(1))
+    a = pred.bank.step_reference(torch.randn(1, 40), torch.rand(1, 8), torch.rand(1, J), st)
+    b = pred.bank.step_reference(torch.randn(1, 40), torch.rand(1, 8), torch.rand(1, J), st)
+    assert torch.equal(pred.query_input(a), pred.query_input(b))
+    assert not torch.equal(a[0][:, :90], b[0][:, :90])
+
+
+def _loss_and_grads(model, img, joint, mask, cfg=None):
+    cfg = cfg or LossConfig(neutral_weight=0.1)
+    model.zero_grad()
+    out = model(img, joint)
+    neutral = torch.zeros_like(mask)
+    neutral[:, :2] = True
+    losses = bidirectional_loss(out, joint, mask, cfg, neutral & mask)
+    losses["loss"].backward()
+    return losses, {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
+
+
+@pytest.mark.parametrize("name", ["active_layered", "passive_single"])
+def test_padded_steps_change_neither_loss_nor_gradients(name: str) -> None:
+    model = make(name)
+    img, joint = inputs(t=T)
+    mask = torch.ones(B, T, dtype=torch.bool)
+    ref_l, ref_g = _loss_and_grads(model, img, joint, mask)
+    # the same episodes padded with 4 garbage steps
+    g = torch.Generator().manual_seed(7)
+    img_p = torch.cat([img, torch.rand(B, 4, 3, S, S, generator=g)], 1)
+    joint_p = torch.cat([joint, torch.randn(B, 4, J, generator=g) * 10], 1)
+    mask_p = torch.cat([mask, torch.zeros(B, 4, dtype=torch.bool)], 1)
+    pad_l, pad_g = _loss_and_grads(model, img_p, joint_p, mask_p)
+    for k in ref_l:
+        torch.testing.assert_close(pad_l[k], ref_l[k], rtol=1e-6, atol=1e-7, msg=k)
+    assert ref_g.keys() == pad_g.keys()
+    for k in ref_g:
+        torch.testing.assert_close(pad_g[k], ref_g[k], rtol=1e-4, atol=1e-7, msg=k)
+
+
+def test_stop_target_grad_switch() -> None:
+    model = make("active_layered")
+    img, joint = inputs()
+    mask = torch.ones(B, T, dtype=torch.bool)
+
+    def feat_grad(stop: bool) -> torch.Tensor:
+        model.zero_grad()
+        out = model(img, joint)
+        cfg = LossConfig(alpha_feat=1.0, alpha_coord=0.0, alpha_joint=0.0, stop_target_grad=stop)
+        bidirectional_loss(out, joint, mask, cfg)["loss"].backward()
+        return model.fcn_value.net[-1].weight.grad.clone()
+
+    both, stopped = feat_grad(False), feat_grad(True)
+    assert both.abs().sum() > 0 and stopped.abs().sum() > 0  # predictions side still flows
+    assert not torch.allclose(both, stopped)
+
+
+def test_config_rejects_unknown_keys_and_values() -> None:
+    with pytest.raises(ValueError, match="unknown model config key"):
+        ModelConfig.from_dict({"heads": 4, "nope": 1})
+    with pytest.raises(ValueError, match="query must be"):
+        ModelConfig(query="sideways")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="unknown loss config key"):
+        LossConfig.from_dict({"alpha": 1})
