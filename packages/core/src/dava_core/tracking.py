@@ -254,9 +254,9 @@ def _slug(name: str) -> str:
 
 
 def git_state(root: Path | None = None) -> tuple[str, bool]:
-    """``(commit, dirty)`` of the repository; ``("unknown", True)`` outside git. Untracked
-    files do not count as dirty."""
-    cwd = root or repo_root()
+    """``(commit, dirty)`` of the checkout holding this code (or ``root``); ``("unknown",
+    True)`` outside git. Untracked files do not count as dirty."""
+    cwd = root or Path(__file__).resolve().parent
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
                                 text=True, check=True, timeout=10).stdout.strip()
