@@ -1,0 +1,35 @@
+"""Each variant can fit two short demonstrations: the joint loss falls by at least 10x."""
+
+from __future__ import annotations
+
+import lightning as L
+import pytest
+import torch
+
+from dava_core.data import DemoDataModule
+from dava_core.model import VARIANTS
+from dava_core.registry import build_module
+
+
+@pytest.fixture(scope="module")
+def two_sequences(tmp_path_factory, synth_writer) -> dict[str, torch.Tensor]:
+    path = synth_writer(tmp_path_factory.mktemp("fit2"), lengths=(12, 10), val_lengths=())
+    dm = DemoDataModule(path, batch_size=2, shuffle=False)
+    dm.setup()
+    return next(iter(dm.train_dataloader()))
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_variant_fits_two_sequences(name: str, two_sequences) -> None:
+    L.seed_everything(0)
+    module = build_module(name, joint_dim=8, lr=3e-3)
+    opt = module.configure_optimizers()
+    history = []
+    for _ in range(150):
+        losses = module.compute_losses(two_sequences)
+        opt.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        opt.step()
+        history.append(float(losses["loss_joint"].detach()))
+    first, last = history[0], min(history[-10:])
+    assert last * 10 <= first, f"{name}: joint loss {first:.4f} -> {last:.4f}"
