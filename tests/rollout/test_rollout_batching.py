@@ -1,0 +1,56 @@
+"""Batched evaluation of N trials gives exactly the results of N single-trial runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from dava_core.rollout import EvalResult, evaluate, protocol_layouts
+
+N = 5
+HORIZON = 20
+
+
+def _frame(res: EvalResult) -> pd.DataFrame:
+    return res.to_dataframe().drop(columns=["video"])
+
+
+@pytest.mark.parametrize("motion", ["picking", "dragging"])
+def test_batched_equals_single_trials(reactive, tmp_path, motion: str) -> None:
+    layouts = protocol_layouts(3, N, [motion])[motion]
+    full = evaluate(reactive, layouts, motion, horizon=HORIZON, batch_size=N, progress=False,
+                    record_states=tmp_path / "batched.npz")
+    uneven = evaluate(reactive, layouts, motion, horizon=HORIZON, batch_size=2, progress=False)
+    singles = [evaluate(reactive, [lay], motion, horizon=HORIZON, batch_size=1, progress=False,
+                        record_states=tmp_path / f"single{i}.npz")
+               for i, lay in enumerate(layouts)]
+    one_by_one = _frame(EvalResult.concat(singles))
+    one_by_one["trial"] = one_by_one["layout_index"] = range(N)
+    pd.testing.assert_frame_equal(_frame(full), one_by_one, check_exact=True)
+    pd.testing.assert_frame_equal(_frame(uneven), _frame(full), check_exact=True)
+    # the recorded internal states too, step by step
+    batched = np.load(full.states[motion])
+    assert batched["state/h"].shape == (N, HORIZON, 4)
+    assert batched["state/c"].shape == (N, HORIZON, 2)
+    np.testing.assert_array_equal(batched["layout_index"], np.arange(N))
+    for i in range(N):
+        single = np.load(tmp_path / f"single{i}.npz")
+        for key in ("state/h", "state/c"):
+            np.testing.assert_array_equal(batched[key][i], single[key][0])
+
+
+def test_batched_model_policy_equals_single_trials() -> None:
+    """An (untrained) Active+Layered network: the batched torch forward is row-exact too."""
+    import torch
+    from dava_core.registry import build_module
+
+    torch.manual_seed(0)
+    policy = build_module("active_layered", joint_dim=8, image_size=[32, 32]).policy("cpu")
+    layouts = protocol_layouts(4, 3, ["picking"])["picking"]
+    kw = dict(horizon=6, progress=False, image_size=(32, 32))
+    full = evaluate(policy, layouts, "picking", batch_size=3, **kw)
+    singles = EvalResult.concat([evaluate(policy, [lay], "picking", batch_size=1, **kw)
+                                 for lay in layouts])
+    a, b = _frame(full), _frame(singles)
+    b["trial"] = b["layout_index"] = range(3)
+    pd.testing.assert_frame_equal(a, b, check_exact=True)

@@ -1,0 +1,66 @@
+"""The scripted expert through the batched evaluator: the reference column of Table I."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from dava_core.expert_policy import ExpertPolicy
+from dava_core.rollout import EvalResult, evaluate, protocol_layouts, run_protocol
+from dava_sim.env import ToolUseEnv
+from dava_sim.expert import EPISODE_LENGTH, run_episode
+from dava_sim.layouts import MOTIONS
+
+SEED = 1000  # eval.seed of the Hydra config: the layouts the table's expert column uses
+
+
+@pytest.fixture(scope="module")
+def expert_result(tmp_path_factory) -> tuple[EvalResult, object]:
+    out = tmp_path_factory.mktemp("expert")
+    return run_protocol(ExpertPolicy(), SEED, n_trials=30, out_dir=out, videos_per_motion=0,
+                        progress=False), out
+
+
+def test_expert_succeeds_29_of_30_per_motion(expert_result) -> None:
+    result, _ = expert_result
+    counts = result.counts()
+    assert set(counts) == set(MOTIONS)
+    for motion, (k, n) in counts.items():
+        assert n == 30, motion
+        assert k >= 29, (motion, k, [(r.layout_index, r.failure_reason) for r in result.records
+                                     if r.motion == motion and not r.success])
+    assert result.horizons == {"picking": 72, "dragging": 72, "consecutive": 144}
+    for r in result.records:
+        assert r.mujoco_warnings == {}, (r.motion, r.layout_index, r.mujoco_warnings)
+
+
+def test_metrics_and_csv_follow_the_tracking_names(expert_result) -> None:
+    from dava_core.tracking import success_metrics
+
+    result, out = expert_result
+    assert result.metrics() == success_metrics(result.counts())
+    assert json.loads((out / "metrics.json").read_text()) == result.metrics()
+    df = pd.read_csv(out / "trials.csv")
+    assert len(df) == 90 and list(df.motion.unique()) == list(MOTIONS)
+    assert df.success.sum() == sum(k for k, _ in result.counts().values())
+    ok = df[df.success]
+    assert ok.failure_reason.isna().all() and ok.first_success_step.notna().all()
+    assert df[~df.success].failure_reason.notna().all()
+
+
+@pytest.mark.parametrize("motion", MOTIONS)
+def test_evaluator_reproduces_the_sims_expert_episode(motion: str) -> None:
+    """Same layouts, demonstration length: verdict and final object position as run_episode."""
+    layouts = protocol_layouts(SEED, 2, [motion])[motion]
+    steps = EPISODE_LENGTH[motion] - 1  # run_episode: T frames = T - 1 control steps
+    res = evaluate(ExpertPolicy(), layouts, motion, horizon=steps, batch_size=2, progress=False)
+    env = ToolUseEnv(layouts[0], render=False)
+    try:
+        for lay, rec in zip(layouts, res.records, strict=True):
+            ep = run_episode(env, motion, layout=lay)
+            assert rec.success == ep["success"]
+            np.testing.assert_array_equal(np.float32(rec.object_pos), ep["object"][-1])
+    finally:
+        env.close()

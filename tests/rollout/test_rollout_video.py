@@ -1,0 +1,38 @@
+"""Rollout videos: attention points in each head's colour, outcome on the last frame."""
+
+from __future__ import annotations
+
+import imageio.v2 as iio
+import numpy as np
+from dava_core.rollout import evaluate, protocol_layouts
+from dava_core.rollout_video import HEAD_COLOURS, outcome_banner, overlay_points
+
+
+def test_overlay_draws_each_head_in_its_colour() -> None:
+    frame = np.full((64, 64, 3), 128, np.uint8)
+    coords = np.array([[0.25, 0.25], [0.75, 0.75]])
+    out = overlay_points(frame, coords, radius=6)
+    assert out.shape == frame.shape and out.dtype == np.uint8
+    for (x, y), colour in zip(coords, HEAD_COLOURS, strict=False):
+        cx, cy = int(round(x * 63)), int(round(y * 63))
+        ring = out[cy - 7:cy + 8, cx - 7:cx + 8].reshape(-1, 3)
+        assert (np.abs(ring.astype(int) - colour).sum(1) < 30).any()
+    np.testing.assert_array_equal(overlay_points(frame, None), frame)
+
+
+def test_banner_differs_for_success_and_failure() -> None:
+    frame = np.zeros((128, 128, 3), np.uint8)
+    ok, bad = outcome_banner(frame, True, None), outcome_banner(frame, False, "dropped")
+    assert ok[-20:].any() and bad[-20:].any() and not np.array_equal(ok, bad)
+    assert ok[-20:, :, 1].max() > ok[-20:, :, 0].max()  # green text
+    assert bad[-20:, :, 0].max() > bad[-20:, :, 1].max()  # red text
+
+
+def test_video_has_horizon_plus_one_frames(reactive, tmp_path) -> None:
+    layouts = protocol_layouts(5, 3, ["picking"])["picking"]
+    res = evaluate(reactive, layouts, "picking", horizon=7, video_dir=tmp_path,
+                   videos_per_motion=2, progress=False, video_size=128)
+    assert [p.name for p in res.videos] == ["picking_trial000.mp4", "picking_trial001.mp4"]
+    assert [r.video is not None for r in res.records] == [True, True, False]
+    frames = [f for f in iio.get_reader(res.videos[0])]
+    assert len(frames) == 8 and frames[0].shape == (128, 128, 3)
