@@ -41,3 +41,12 @@ bench: install
 
 clean:
 	rm -rf outputs multirun .pytest_cache
+# MLflow UI on the default backend (sqlite under the repo, or $DAVA_HOME); port: DAVA_UI_PORT.
+ui: install
+	@home="$${DAVA_HOME:-$(CURDIR)}"; port="$${DAVA_UI_PORT:-5000}"; \
+	mkdir -p "$$home/mlruns/artifacts"; \
+	echo "dava: MLflow UI at http://127.0.0.1:$$port (backend sqlite:///$$home/mlruns/mlflow.db); Ctrl-C stops it"; \
+	exec $(BIN)/mlflow ui --host 127.0.0.1 --port "$$port" \
+	  --backend-store-uri "sqlite:///$$home/mlruns/mlflow.db" \
+	  --artifacts-destination "$$home/mlruns/artifacts"
+

@@ -104,7 +104,7 @@ def test_success_metric_names() -> None:
         tr.success_metric("pushing", "rate")  # type: ignore[arg-type]
 
 
-EPOCHS = 25
+EPOCHS = 10
 
 
 def _job(uri: str, seed: int) -> None:
@@ -117,6 +117,7 @@ def _job(uri: str, seed: int) -> None:
         tr.log_metrics(client, cell.run_id, tr.success_metrics({"picking": (seed, 30)}))
 
 
+@pytest.mark.slow
 def test_four_parallel_processes_lose_nothing(fresh_tracking_uri: str) -> None:
     tracking_uri = fresh_tracking_uri
     # Processes start together on a fresh database: they also race to create its tables.

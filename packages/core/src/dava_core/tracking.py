@@ -92,11 +92,11 @@ class TrackingError(RuntimeError):
 # --- where the store is ---------------------------------------------------------------------
 
 
-def repo_root() -> Path:
-    """The dava repository root: ``$DAVA_HOME``, else the nearest folder above this file or the
-    working directory holding ``packages/core`` and a ``pyproject.toml``, else the working
-    directory."""
-    env = os.environ.get("DAVA_HOME")
+def repo_root(honour_env: bool = True) -> Path:
+    """Where data, outputs, mlruns and reports live: ``$DAVA_HOME`` (unless ``honour_env`` is
+    false: then the code's checkout), else the nearest folder above this file or the working
+    directory holding ``packages/core`` and a ``pyproject.toml``, else the working directory."""
+    env = os.environ.get("DAVA_HOME") if honour_env else None
     if env:
         return Path(env).expanduser().resolve()
     for start in (Path(__file__).resolve().parent, Path.cwd().resolve()):

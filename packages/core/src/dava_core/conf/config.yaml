@@ -1,0 +1,33 @@
+# dava-train's primary config. Every key is typed by dava_core.config.DavaConfig (dava_schema).
+#   dava-train                                   # quick preset, Active+Layered, seed 0
+#   dava-train experiment=paper model=vanilla_fcn seed=2
+#   dava-train --multirun --config-dir sweeps --config-name table1     # Table I sweep
+defaults:
+  - dava_schema
+  - data: tooluse
+  - model: active_layered
+  - trainer: default
+  - eval: default
+  - tracking: default
+  - paths: default
+  - _self_
+  - experiment: quick
+
+seed: 0
+preset: ???          # set by the experiment preset (smoke | quick | paper)
+sweep_name: null     # tag of the MLflow run; sweeps/*.yaml set it
+torch_threads: null  # null: torch's default; sweeps divide the CPUs among parallel jobs
+
+hydra:
+  run:
+    dir: ${paths.root}/outputs/${preset}/${model.name}-s${seed}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${paths.root}/multirun/${hydra.job.config_name}/${preset}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${model.name}-s${seed}
+  job:
+    chdir: false
+  callbacks:
+    # Checks the MLflow store and creates the experiment once, in the launching process,
+    # before parallel jobs race to create the sqlite tables.
+    init_tracking:
+      _target_: dava_core.tracking.InitTrackingCallback

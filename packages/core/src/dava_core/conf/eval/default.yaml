@@ -1,0 +1,8 @@
+# Closed-loop rollouts at untrained, seeded layouts (DESIGN, "Evaluation protocol").
+motions: [picking, dragging, consecutive]
+trials_per_motion: 30
+layouts: null          # a layout-set file; null: the simulator's seeded test layouts
+seed: 1000
+horizon_margin: 1.2    # rollout steps = margin x demonstration length
+record_videos: 2       # per motion, with attention overlays
+checkpoint: last       # the primary number is the last checkpoint, never the best

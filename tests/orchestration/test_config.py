@@ -1,0 +1,128 @@
+"""The Hydra tree: every preset and sweep composes; every bad config gets its one message."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from dava_core import config as dc
+from dava_sim.dataset import Episode, write_dataset
+from hydra import compose, initialize_config_dir, initialize_config_module
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import ConfigCompositionException, MissingConfigException
+from omegaconf import DictConfig, OmegaConf
+
+
+def _compose(name: str, overrides: list[str], out: Path, sweeps: bool = False) -> DictConfig:
+    init = (initialize_config_dir(str(dc.sweeps_dir()), version_base="1.3") if sweeps
+            else initialize_config_module(dc.CONF_MODULE, version_base="1.3"))
+    with init:
+        cfg = compose(name, overrides, return_hydra_config=True)
+    cfg.hydra.runtime.output_dir = str(out)
+    HydraConfig.instance().set_config(cfg)  # what @hydra.main does: ${hydra:...} resolves
+    return cfg
+
+
+@pytest.mark.parametrize("preset", dc.PRESETS)
+def test_every_preset_composes_and_validates(preset: str, tmp_path: Path) -> None:
+    cfg = _compose("config", [f"experiment={preset}"], tmp_path)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    del resolved["hydra"]
+    assert cfg.preset == preset and cfg.model.name == "active_layered"
+    assert cfg.paths.output_dir == str(tmp_path)
+    assert Path(cfg.data.path).is_absolute() and cfg.data.path.endswith(".h5")
+    dc.validate(cfg, check_dataset=False)
+
+
+def test_paper_preset_has_the_papers_settings(tmp_path: Path) -> None:
+    cfg = _compose("config", ["experiment=paper"], tmp_path)
+    assert (cfg.trainer.max_epochs, cfg.data.batch_size, cfg.trainer.lr) == (15000, 5, 1e-3)
+    assert cfg.eval.trials_per_motion == 30
+
+
+@pytest.mark.parametrize("model", dc.MODELS)
+def test_every_model_composes(model: str, tmp_path: Path) -> None:
+    cfg = _compose("config", [f"model={model}"], tmp_path)
+    assert cfg.model.name == model
+    dc.validate(cfg, check_dataset=False)
+    if model == "active_layered":
+        m = cfg.model
+        assert (m.q_dim, m.v_dim, m.heads, m.shared_units, m.modal_units) == (10, 10, 4, 20, 30)
+        assert (m.alpha_feat, m.alpha_coord, m.alpha_joint) == (0.001, 0.0001, 0.9)
+        assert (m.query, m.predictor) == ("active", "layered")
+
+
+@pytest.mark.parametrize("sweep", ["table1", "table1_slurm"])
+@pytest.mark.parametrize("preset", dc.PRESETS)
+def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
+    cfg = _compose(sweep, [f"experiment={preset}"], tmp_path, sweeps=True)
+    params = cfg.hydra.sweeper.params
+    assert params.model.split(",") == list(dc.TABLE_MODELS)
+    assert params.seed.split(",") == ["0", "1", "2"]
+    assert cfg.sweep_name == "table1" and cfg.tracking.experiment == f"table1-{preset}"
+    launcher = cfg.hydra.launcher._target_
+    if sweep == "table1":
+        assert launcher.endswith("JoblibLauncher") and cfg.hydra.launcher.n_jobs == 2
+        assert cfg.torch_threads == max(1, (os.cpu_count() or 1) // 2)
+    else:
+        assert launcher.endswith("SlurmLauncher") and cfg.hydra.launcher.gpus_per_node == 1
+        assert cfg.torch_threads == cfg.hydra.launcher.cpus_per_task
+    dc.validate(cfg, check_dataset=False)
+
+
+def test_threads_are_divided_among_jobs() -> None:
+    assert dc.threads_per_job(2, cpus=16) == 8
+    assert dc.threads_per_job(3, cpus=2) == 1
+    assert dc.threads_per_job(-1, cpus=8) == 1
+
+
+def _dataset(path: Path, size: int) -> Path:
+    t = 3
+    ep = Episode(motion="picking", image=np.zeros((t, size, size, 3), np.uint8),
+                 joint=np.zeros((t, 8), np.float32), phase=np.zeros(t, np.int8),
+                 privileged={}, layout={}, seed=0)
+    attrs = dict(mujoco_version="3.17.0", control_hz=10, physics_dt=0.002, image_height=size,
+                 image_width=size, camera={}, config={}, seed=0, phase_names=["neutral"])
+    return write_dataset(path, attrs, {"train": [ep]})
+
+
+def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
+    path = _dataset(tmp_path / "d.h5", 64)
+    cfg = _compose("config", [f"data.path={path}"], tmp_path)
+    dc.validate(cfg)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("model.name=bogus", "unknown model 'bogus'; valid models: active_layered, active_single"),
+    ("trainer.max_epochs=-5", "trainer.max_epochs must be a positive number of epochs, got -5"),
+    ("trainer.lr=0", "trainer.lr must be > 0, got 0"),
+    ("model.query=passive", "model 'active_layered' needs query=active predictor=layered"),
+    ("preset=huge", "unknown preset 'huge'; valid presets: smoke, quick, paper"),
+    ("eval.motions=[picking,pushing]", "eval.motions has unknown motion(s) ['pushing']"),
+    ("data.path=/nonexistent/tooluse.h5", "dataset file /nonexistent/tooluse.h5 does not exist"),
+])
+def test_bad_config_gives_its_message(override: str, message: str, tmp_path: Path) -> None:
+    cfg = _compose("config", [override], tmp_path)
+    with pytest.raises(dc.ConfigError) as err:
+        dc.validate(cfg)
+    assert message in str(err.value)
+
+
+def test_image_size_must_match_the_dataset(tmp_path: Path) -> None:
+    path = _dataset(tmp_path / "small.h5", 8)
+    cfg = _compose("config", [f"data.path={path}"], tmp_path)
+    with pytest.raises(dc.ConfigError, match=r"is 64x64 but dataset .*small\.h5 holds 8x8 images; "
+                                             r"set data\.image_height=8"):
+        dc.validate(cfg)
+
+
+def test_unknown_model_group_lists_the_options() -> None:
+    with initialize_config_module(dc.CONF_MODULE, version_base="1.3"):
+        with pytest.raises(MissingConfigException, match="(?s)model/bogus.*passive_single"):
+            compose("config", ["model=bogus"])
+        with pytest.raises(ConfigCompositionException, match="trainer.max_epochs"):
+            compose("config", ["trainer.max_epochs=many"])  # the schema types every key
+        with pytest.raises(ConfigCompositionException, match="model.dropout"):
+            compose("config", ["model.dropout=0.1"])  # unknown keys are refused
