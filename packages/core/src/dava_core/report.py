@@ -312,19 +312,21 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
     fig, ax = plt.subplots(figsize=(7, 4.5))
     labels = dict(COLUMNS)
     drawn = False
+    values: list[float] = []
     for i, model in enumerate(m for m, _ in COLUMNS if m != tr.EXPERT):
         first = True
         for r in used[used["model"] == model].itertuples():
             hist = sorted(client.get_metric_history(r.run_id, metric), key=lambda m: m.step)
             if not hist:
                 continue
+            values += [m.value for m in hist]
             ax.plot([m.step for m in hist], [m.value for m in hist], color=f"C{i}", alpha=0.8,
                     label=labels[model] if first else None)
             first, drawn = False, True
     if drawn:
         ax.set_xlabel("epoch")
         ax.set_ylabel(metric)
-        if all(line.get_ydata().min() > 0 for line in ax.get_lines()):
+        if min(values) > 0:
             ax.set_yscale("log")
         ax.set_title("Validation joint loss (one line per seed)")
         ax.legend()
@@ -353,8 +355,7 @@ def write_report(client: MlflowClient, experiment: str, out: Path) -> ReportFile
     folder = Path(out) / tr._slug(experiment)
     folder.mkdir(parents=True, exist_ok=True)
     files = ReportFiles(folder / "success_rates.md", folder / "success_rates.csv",
-                        folder / "success_rates.tex", folder / "success_rates_per_seed.csv",
-                        folder / "learning_curves.png")
+                        folder / "success_rates.tex", folder / "success_rates_per_seed.csv", None)
 
     table_frame(cells, "; ").to_csv(files.csv)
     per_seed_frame(used).to_csv(files.per_seed_csv, index=False)
@@ -363,7 +364,8 @@ def write_report(client: MlflowClient, experiment: str, out: Path) -> ReportFile
     files.tex.write_text(_tex_table(table_frame(cells, "\n"), caption) + "\n\n"
                          + _tex_table(paper_frame(cells), "Paper (Hiruma et al. 2022) vs ours")
                          + "\n")
-    has_fig = plot_learning_curves(client, used, files.figure)
+    figure = folder / "learning_curves.png"
+    has_fig = plot_learning_curves(client, used, figure)
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     md = [
         f"# Motion success rate — experiment `{experiment}`", "",
@@ -380,7 +382,7 @@ def write_report(client: MlflowClient, experiment: str, out: Path) -> ReportFile
     ]
     files.md.write_text("\n".join(md))
     return ReportFiles(files.md, files.csv, files.tex, files.per_seed_csv,
-                       files.figure if has_fig else None)
+                       figure if has_fig else None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
