@@ -4,8 +4,8 @@ Per variant, on batch 5 x T 120 x 64x64 with 2 torch threads:
   * seconds per training iteration (forward + backward + Adam step), median of a few;
   * in the same run, FCN1 + FCN2 alone, forward + backward over the same 600 frames;
   * closed-loop ``ModelPolicy.step`` latency, batch 1, p50 / p99 (target p99 < 3 ms);
-  * peak traced memory (tracemalloc sees torch's CPU allocations) and max-RSS growth of one
-    training iteration.
+  * peak memory of one training iteration: peak-RSS growth (Linux clear_refs) and the bytes
+    autograd saves for backward (activations).
 
 Usage: .venv/bin/python benchmarks/bench_core.py [--iters 5] [--variants active_layered ...]
 """
@@ -13,10 +13,10 @@ Usage: .venv/bin/python benchmarks/bench_core.py [--iters 5] [--variants active_
 from __future__ import annotations
 
 import argparse
-import resource
+import ctypes
+import gc
 import statistics
 import time
-import tracemalloc
 
 import numpy as np
 import torch
@@ -80,18 +80,42 @@ def step_latency(module, n: int = 300) -> tuple[float, float]:
     return float(np.percentile(lat_ms, 50)), float(np.percentile(lat_ms, 99))
 
 
+def _status_kib(field: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise KeyError(field)
+
+
 def peak_memory(module, batch) -> tuple[float, float]:
+    """(peak RSS growth over one training iteration, autograd-saved activations), MiB.
+
+    RSS: Linux resets the peak (VmHWM) on ``echo 5 > /proc/self/clear_refs``; freed set-up
+    memory is returned first (malloc_trim) so it cannot hide the iteration's peak."""
+    saved = 0
+
+    def pack(t: torch.Tensor) -> torch.Tensor:
+        nonlocal saved
+        saved += t.numel() * t.element_size()
+        return t
+
     opt = torch.optim.Adam(module.parameters(), lr=1e-3)
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    tracemalloc.start()
-    loss = module.compute_losses(batch)["loss"]
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        base = _status_kib("VmRSS")
+    except OSError:
+        base = None
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        loss = module.compute_losses(batch)["loss"]
     opt.zero_grad(set_to_none=True)
     loss.backward()
     opt.step()
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / 2**20, (rss1 - rss0) / 1024  # ru_maxrss is KiB on Linux
+    rss = (_status_kib("VmHWM") - base) / 1024 if base is not None else float("nan")
+    return rss, saved / 2**20
 
 
 def main() -> None:
@@ -106,15 +130,15 @@ def main() -> None:
     print(f"batch {B} x T {T} x {H}x{W}, J={J}, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads")
     print(f"{'variant':<16} {'train s/it':>10} {'FCNs s':>8} {'ratio':>6} "
-          f"{'step p50 ms':>11} {'p99 ms':>7} {'peak MiB':>9} {'dRSS MiB':>9}")
+          f"{'step p50 ms':>11} {'p99 ms':>7} {'peak MiB':>9} {'saved MiB':>9}")
     for name in args.variants:
         module = build_module(name, joint_dim=J)
         train = time_train(module, batch, args.iters)
         fcn = time_fcns(module, batch, args.iters)
         p50, p99 = step_latency(module)
-        peak, drss = peak_memory(module, batch)
+        peak, saved = peak_memory(module, batch)
         print(f"{name:<16} {train:>10.3f} {fcn:>8.3f} {train / fcn:>6.2f} "
-              f"{p50:>11.2f} {p99:>7.2f} {peak:>9.1f} {drss:>9.1f}", flush=True)
+              f"{p50:>11.2f} {p99:>7.2f} {peak:>9.1f} {saved:>9.1f}", flush=True)
 
 
 if __name__ == "__main__":

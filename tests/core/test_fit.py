@@ -5,7 +5,6 @@ from __future__ import annotations
 import lightning as L
 import pytest
 import torch
-
 from dava_core.data import DemoDataModule
 from dava_core.model import VARIANTS
 from dava_core.registry import build_module
