@@ -24,11 +24,15 @@ $(STAMP): $(INSTALL_INPUTS)
 	@touch $(STAMP)
 	@echo "dava: .venv ready"
 
+DATA := data/tooluse.h5
+
 table: install
-	$(BIN)/python -m dava_sim.table
+	$(BIN)/dava-collect --out $(DATA) --skip-existing
+	$(BIN)/dava-view $(DATA) --sheet reports/dataset/contact_sheet.png
+	@echo "dava: dataset $(DATA); contact sheet reports/dataset/contact_sheet.png"
 
 collect: install
-	$(BIN)/dava-collect
+	$(BIN)/dava-collect --out $(DATA)
 
 test: install
 	$(BIN)/python -m pytest
@@ -39,8 +43,6 @@ lint: install
 bench: install
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
-clean:
-	rm -rf outputs multirun .pytest_cache
 # MLflow UI on the default backend (sqlite under the repo, or $DAVA_HOME); port: DAVA_UI_PORT.
 ui: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; port="$${DAVA_UI_PORT:-5000}"; \
@@ -50,3 +52,5 @@ ui: install
 	  --backend-store-uri "sqlite:///$$home/mlruns/mlflow.db" \
 	  --artifacts-destination "$$home/mlruns/artifacts"
 
+clean:
+	rm -rf outputs multirun .pytest_cache

@@ -1,0 +1,187 @@
+"""``dava-collect``: run the scripted expert on the training layouts and write the HDF5 dataset.
+
+The train split holds 12 episodes per motion on the training layouts (positions jittered by
+``jitter`` metres, from ``seed``); the val split holds ``val_per_motion`` episodes per motion at
+untrained positions drawn with a seed disjoint from training and evaluation seeds. The same
+seed gives identical arrays (checked by :func:`dava_sim.dataset.array_checksum`).
+
+Usage::
+
+    dava-collect                                  # data/tooluse.h5, seed 0
+    dava-collect --out data/s1.h5 --seed 1 --image-size 64
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from .dataset import DatasetError, Episode, read_attrs, write_dataset
+from .env import CONTROL_DT, PHYSICS_DT, PRIVILEGED_KEYS, ToolUseEnv
+from .expert import PHASES, run_episode
+from .layouts import MOTIONS, Layout, sample_test_layouts, training_layouts
+
+# Validation layouts are drawn from seeds far from the evaluator's so they never coincide.
+VAL_SEED_OFFSET = 900_000
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """What to collect. ``image_size`` is the square model image side in pixels."""
+
+    out: Path = Path("data/tooluse.h5")
+    seed: int = 0
+    image_size: int = 64
+    jitter: float = 0.005  # [m] uniform noise on trained positions, so seeds differ
+    val_per_motion: int = 2
+    motions: tuple[str, ...] = MOTIONS
+    require_success: bool = True  # an expert failure aborts (no partial file is left)
+    limit: int = 0  # train episodes per motion, 0 = all 12 (smaller only for smoke tests)
+
+    def validate(self) -> None:
+        if self.image_size < 16 or self.image_size > 512:
+            raise ValueError(f"image_size={self.image_size}: use 16..512 pixels (default 64)")
+        if not 0.0 <= self.jitter <= 0.02:
+            raise ValueError(f"jitter={self.jitter}: use 0..0.02 m (default 0.005)")
+        if not 0 <= self.limit <= 12:
+            raise ValueError(f"limit={self.limit}: use 0 (all 12 training layouts) to 12")
+        if self.val_per_motion < 0:
+            raise ValueError(f"val_per_motion={self.val_per_motion}: must be >= 0")
+        unknown = [m for m in self.motions if m not in MOTIONS]
+        if unknown:
+            raise ValueError(f"unknown motion(s) {unknown}; valid motions: {', '.join(MOTIONS)}")
+        if Path(self.out).suffix not in (".h5", ".hdf5"):
+            raise ValueError(f"out={self.out}: the dataset file must end in .h5 or .hdf5")
+
+
+def _episode_plan(cfg: CollectConfig) -> dict[str, list[tuple[str, Layout, int]]]:
+    """(motion, layout, episode seed) for every episode of each split, in a fixed order."""
+    rng = np.random.default_rng(cfg.seed)
+    train, val = [], []
+    for mi, motion in enumerate(cfg.motions):
+        layouts = training_layouts(motion, jitter=cfg.jitter, rng=rng)
+        for layout in layouts[: cfg.limit or None]:
+            train.append((motion, layout, int(rng.integers(2**31))))
+        val_seed = VAL_SEED_OFFSET + 100 * cfg.seed + mi
+        for layout in sample_test_layouts(motion, cfg.val_per_motion, seed=val_seed):
+            val.append((motion, layout, int(rng.integers(2**31))))
+    return {"train": train, "val": val}
+
+
+def _run(plan: list[tuple[str, Layout, int]], env: ToolUseEnv, cfg: CollectConfig,
+         bar: tqdm) -> Iterator[Episode]:
+    for motion, layout, ep_seed in plan:
+        rec = run_episode(env, motion, rng=np.random.default_rng(ep_seed), layout=layout)
+        if cfg.require_success and not rec["success"]:
+            raise RuntimeError(
+                f"the scripted expert failed a {motion} episode at layout {layout.to_dict()} "
+                f"(seed {ep_seed}); nothing was written. Re-run with another --seed or report it."
+            )
+        bar.update(1)
+        yield Episode(
+            motion=motion,
+            image=rec["image"],
+            joint=rec["joint"],
+            phase=rec["phase"],
+            privileged={k: rec[k] for key in PRIVILEGED_KEYS for k in (key, f"{key}_uv")},
+            layout=layout.to_dict(),
+            seed=ep_seed,
+            success=bool(rec["success"]),
+        )
+
+
+def _config_attr(cfg: CollectConfig) -> dict[str, object]:
+    """The generating config as stored in the file; the output path is left out so that a
+    file's content (and checksum) does not depend on where it was written."""
+    return {k: (list(v) if isinstance(v, tuple) else v)
+            for k, v in dataclasses.asdict(cfg).items() if k != "out"}
+
+
+def is_up_to_date(cfg: CollectConfig) -> bool:
+    """True when ``cfg.out`` is a readable dataset of this schema made from the same config."""
+    try:
+        attrs = read_attrs(cfg.out)
+    except DatasetError:
+        return False
+    return attrs.get("config") == _config_attr(cfg) and attrs.get("mujoco_version") == \
+        mujoco.__version__
+
+
+def collect(cfg: CollectConfig, progress: bool = True, skip_existing: bool = False) -> Path:
+    """Collect the dataset described by ``cfg``; returns the written path.
+
+    With ``skip_existing`` an up-to-date file (same config, schema and MuJoCo) is kept as is.
+    """
+    cfg.validate()
+    if skip_existing and is_up_to_date(cfg):
+        return Path(cfg.out)
+    plan = _episode_plan(cfg)
+    first = plan["train"][0][1]
+    env = ToolUseEnv(first, image_size=(cfg.image_size, cfg.image_size))
+    attrs = {
+        "mujoco_version": mujoco.__version__,
+        "control_hz": round(1.0 / CONTROL_DT),
+        "physics_dt": PHYSICS_DT,
+        "image_height": cfg.image_size,
+        "image_width": cfg.image_size,
+        "camera": env.camera_info(),
+        "config": _config_attr(cfg),
+        "seed": cfg.seed,
+        "phase_names": list(PHASES),
+        "joint_names": [f"arm_{i}" for i in range(7)] + ["gripper_opening"],
+    }
+    total = sum(len(p) for p in plan.values())
+    try:
+        with tqdm(total=total, desc="collect", unit="ep", disable=not progress) as bar:
+            return write_dataset(
+                cfg.out, attrs, {split: _run(p, env, cfg, bar) for split, p in plan.items()}
+            )
+    finally:
+        env.close()
+
+
+def _parse(argv: list[str] | None) -> tuple[CollectConfig, argparse.Namespace]:
+    d = CollectConfig()
+    p = argparse.ArgumentParser(prog="dava-collect", description=__doc__.split("\n")[0])
+    p.add_argument("--out", type=Path, default=d.out, help=f"output HDF5 file ({d.out})")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--image-size", type=int, default=d.image_size)
+    p.add_argument("--jitter", type=float, default=d.jitter, help="position noise [m]")
+    p.add_argument("--val-per-motion", type=int, default=d.val_per_motion)
+    p.add_argument("--motions", nargs="+", default=list(d.motions), help=", ".join(MOTIONS))
+    p.add_argument("--limit", type=int, default=d.limit,
+                   help="train episodes per motion (0 = all 12)")
+    p.add_argument("--allow-failures", action="store_true",
+                   help="keep episodes the expert failed (flagged success=False)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--skip-existing", action="store_true",
+                   help="keep an existing file made from the same config")
+    a = p.parse_args(argv)
+    return CollectConfig(out=a.out, seed=a.seed, image_size=a.image_size, jitter=a.jitter,
+                         val_per_motion=a.val_per_motion, limit=a.limit, motions=tuple(a.motions),
+                         require_success=not a.allow_failures), a
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg, args = _parse(argv)
+    fresh = not is_up_to_date(cfg)
+    try:
+        path = collect(cfg, progress=not args.quiet, skip_existing=args.skip_existing)
+    except (ValueError, DatasetError, RuntimeError) as exc:
+        print(f"dava-collect: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"dava-collect: {'kept up-to-date' if args.skip_existing and not fresh else 'wrote'} "
+          f"{path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
