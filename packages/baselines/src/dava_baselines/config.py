@@ -1,0 +1,36 @@
+"""Plain-dict round trip for the baselines' frozen config dataclasses.
+
+Hyperparameters travel as plain dicts (Lightning hparams, YAML, ``weights_only`` checkpoints):
+:meth:`DictConfig.from_dict` rejects unknown keys with the valid ones listed, fills defaults
+and turns lists into tuples; :meth:`DictConfig.to_dict` gives lists back.
+"""
+
+from __future__ import annotations
+
+import typing
+from dataclasses import asdict, fields
+from typing import Any, TypeVar
+
+C = TypeVar("C", bound="DictConfig")
+
+
+class DictConfig:
+    """Mixin for ``@dataclass(frozen=True)`` configs."""
+
+    @classmethod
+    def from_dict(cls: type[C], d: dict[str, Any] | None) -> C:
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} key(s) {unknown}; valid: {sorted(known)}")
+        hints = typing.get_type_hints(cls)
+        for key, value in d.items():
+            if typing.get_origin(hints[key]) is tuple and value is not None:
+                d[key] = tuple(int(v) for v in value)
+        return cls(**d)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain types (lists, not tuples)."""
+        return {k: list(v) if isinstance(v, tuple) else v
+                for k, v in asdict(self).items()}  # type: ignore[call-overload]
