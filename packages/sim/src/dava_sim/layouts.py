@@ -47,10 +47,13 @@ DISTANT_RANGE = Region(x=(0.62, 0.72), y=(-0.08, 0.08))
 TOOL_RANGE = Region(x=(0.38, 0.50), y=(0.21, 0.31))
 TOOL_YAW_RANGE = (-0.1, 0.1)
 # where anything may stand: the table area the arm reaches (handles) or sees (the rest)
-WORKSPACE = Region(x=(0.25, 0.85), y=(-0.35, 0.45))
+WORKSPACE = Region(x=(0.25, 0.85), y=(-0.62, 0.45))
 # the object centre must be reachable top-down or draggable; beyond this it is out of reach
 OBJECT_WORKSPACE = Region(x=(0.30, 0.75), y=(-0.15, 0.15))
-HANDLE_WORKSPACE = Region(x=(0.30, 0.60), y=(-0.35, 0.35))
+HANDLE_WORKSPACE = Region(x=(0.30, 0.60), y=(-0.50, 0.35))
+# distractor tools stand in rows on the far side (negative y) of the workspace
+DISTRACTOR_SLOTS = (Region(x=(0.31, 0.36), y=(-0.28, -0.24)),
+                    Region(x=(0.31, 0.36), y=(-0.47, -0.44)))
 
 CLOSE_POSITIONS = ((0.42, -0.05), (0.42, 0.05), (0.48, -0.05), (0.48, 0.05))
 DISTANT_POSITIONS = ((0.645, -0.05), (0.645, 0.05), (0.695, -0.05), (0.695, 0.05))
@@ -171,8 +174,12 @@ def _poly_disc_overlap(poly: np.ndarray, centre: np.ndarray, radius: float) -> b
         if np.linalg.norm(centre - _closest_on_segment(a, b, centre)) < radius:
             return True
     # centre inside the polygon
-    signs = [np.cross(poly[(i + 1) % 4] - poly[i], centre - poly[i]) for i in range(4)]
+    signs = [_cross2(poly[(i + 1) % 4] - poly[i], centre - poly[i]) for i in range(4)]
     return all(sg >= 0 for sg in signs) or all(sg <= 0 for sg in signs)
+
+
+def _cross2(a: np.ndarray, b: np.ndarray) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
 
 
 def _closest_on_segment(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -279,20 +286,26 @@ def sample_test_layouts(motion: str, n: int, seed: int, tool: str = TRAINED_TOOL
     """``n`` seeded layouts at untrained positions (>= 3 cm from every training position).
 
     The object is drawn in the motion's range (close for picking, distant otherwise), the
-    tool in ``TOOL_RANGE`` with a small yaw. ``distractors`` adds further tools, placed on
-    the far side of the workspace (negative y) without overlap.
+    tool in ``TOOL_RANGE`` with a small yaw. ``distractors`` (at most 2) adds further tools,
+    one per row of ``DISTRACTOR_SLOTS`` on the far side of the workspace (negative y).
     """
+    if len(distractors) > len(DISTRACTOR_SLOTS):
+        raise ValueError(f"at most {len(DISTRACTOR_SLOTS)} distractors, got {len(distractors)}")
     objects = _object_positions(motion)
     region = CLOSE_RANGE if motion == "picking" else DISTANT_RANGE
     rng = np.random.default_rng(seed)
     out: list[Layout] = []
+    tries = 0
     while len(out) < n:
+        tries += 1
+        if tries > 1000 * n:
+            raise RuntimeError("could not sample valid layouts")  # pragma: no cover
         ox, oy = _sample_point(rng, region, objects)
         tx, ty = _sample_point(rng, TOOL_RANGE, TOOL_POSITIONS)
         tools = [ToolPlacement(tool, tx, ty, float(rng.uniform(*TOOL_YAW_RANGE)))]
-        for name in distractors:
-            dx, dy = float(rng.uniform(0.33, 0.42)), float(rng.uniform(-0.30, -0.2))
-            tools.append(ToolPlacement(name, dx, dy, float(rng.uniform(-0.2, 0.2))))
+        for name, slot in zip(distractors, DISTRACTOR_SLOTS):
+            dx, dy = float(rng.uniform(*slot.x)), float(rng.uniform(*slot.y))
+            tools.append(ToolPlacement(name, dx, dy, float(rng.uniform(-0.15, 0.15))))
         lay = Layout(ox, oy, tools)
         try:
             validate_layout(lay)

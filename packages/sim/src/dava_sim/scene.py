@@ -286,7 +286,7 @@ def build_scene_xml(tools: tuple[str, ...] | list[str] = (TRAINED_TOOL,),
   <worldbody>
     <light name="sun" directional="true" pos="0.5 0 2" dir="-0.2 0.1 -1" diffuse="0.5 0.5 0.5"
            castshadow="false"/>
-    <geom name="table" type="box" pos="0.45 0.05 -0.02" size="0.6 0.6 0.02" rgba="{RGBA_TABLE}"
+    <geom name="table" type="box" pos="0.45 0 -0.02" size="0.6 0.66 0.02" rgba="{RGBA_TABLE}"
           contype="1" conaffinity="1" condim="3" friction="0.3 0.005 0.0001"/>
     <camera name="head" pos="{_f(*CAMERA_POS)}" xyaxes="{_f(*xy)}" fovy="{CAMERA_FOVY}"/>
     <body name="base" pos="0 0 0">
