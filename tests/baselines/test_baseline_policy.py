@@ -86,3 +86,18 @@ def test_policy_step_in_raw_units_reproduces_teacher_forcing(trained) -> None:
         assert infos[0]["heatmaps"].shape == (2, 4, 8, 8)
     else:
         assert "coords" not in infos[0]
+
+
+def test_registry_finds_the_baselines_without_importing_them() -> None:
+    """dava_core's registry imports dava_baselines lazily (a fresh interpreter proves it)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from dava_core.registry import available_models, build_module; "
+            "assert 'dava_baselines' not in sys.modules; "
+            "m = build_module('fcn_attention', joint_dim=8); "
+            "assert {'vanilla_fcn', 'fcn_attention'} <= set(available_models()); "
+            "print(type(m).__module__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.strip() == "dava_baselines.module"
