@@ -242,7 +242,8 @@ class ScriptedExpert:
         self._hold("release", 3, grip=GRIPPER_MAX_OPENING)
         up = _Pose(np.array([p5[0], p5[1], z_pull + 0.06]), goal_yaw, GRIPPER_MAX_OPENING)
         self._cart_segment("release", 2, up)
-        self._joint_segment("return", 7, NEUTRAL_JOINT.astype(float))
+        self._joint_segment("return", 6, NEUTRAL_JOINT.astype(float))
+        self._hold("neutral", 1)
 
 
 def run_episode(env: ToolUseEnv, motion: str, rng: np.random.Generator | None = None,

@@ -43,7 +43,8 @@ class Region:
 
 # object ranges: close = directly pickable, distant = beyond top-down reach, needs the tool
 CLOSE_RANGE = Region(x=(0.39, 0.51), y=(-0.08, 0.08))
-DISTANT_RANGE = Region(x=(0.62, 0.72), y=(-0.08, 0.08))
+# distant y span is narrower than the close one: a pulled object drifts a few mm sideways
+DISTANT_RANGE = Region(x=(0.62, 0.72), y=(-0.07, 0.07))
 TOOL_RANGE = Region(x=(0.38, 0.50), y=(0.21, 0.31))
 TOOL_YAW_RANGE = (-0.1, 0.1)
 # where anything may stand: the table area the arm reaches (handles) or sees (the rest)

@@ -247,7 +247,8 @@ def _tool_xml(index: int, spec: ToolSpec) -> str:
 
 
 def build_scene_xml(tools: tuple[str, ...] | list[str] = (TRAINED_TOOL,),
-                    markers: tuple[tuple[float, float, float], ...] = ()) -> str:
+                    markers: tuple[tuple[float, float, float], ...] = (),
+                    marker_radius: float = 0.012) -> str:
     """MJCF string of the scene with one free body per entry of ``tools``.
 
     ``markers`` adds small red visual-only spheres at fixed world points (for tests of the
@@ -256,7 +257,7 @@ def build_scene_xml(tools: tuple[str, ...] | list[str] = (TRAINED_TOOL,),
     specs = [tool_spec(n) for n in tools]
     xy = look_at_xyaxes(CAMERA_POS, CAMERA_TARGET)
     marker_xml = "".join(
-        f'<geom name="marker{i}" type="sphere" pos="{_f(*p)}" size="0.012" rgba="1 0 0 1"'
+        f'<geom name="marker{i}" type="sphere" pos="{_f(*p)}" size="{marker_radius}" rgba="1 0 0 1"'
         ' contype="0" conaffinity="0"/>'
         for i, p in enumerate(markers)
     )

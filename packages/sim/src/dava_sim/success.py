@@ -5,7 +5,8 @@
 - ``dragged``: the object centre lies inside ``CLOSE_RANGE`` (x, y on the table) and the
   object is not lifted (it was dragged, not carried).
 - episode: picking -> picked at the end; dragging -> dragged at the end; consecutive ->
-  dragged at some frame, then picked at the end.
+  the object started outside the close range, was dragged into it at some frame, and is
+  picked at the end.
 """
 
 from __future__ import annotations
@@ -45,9 +46,13 @@ class SuccessTracker:
             raise ValueError(f"unknown motion {motion!r}; valid motions: {', '.join(MOTIONS)}")
         self.motion = motion
         self.was_dragged = False
+        self.started_outside: bool | None = None
 
     def update(self, env: ToolUseEnv) -> None:
-        if dragged(env):
+        now = dragged(env)
+        if self.started_outside is None:
+            self.started_outside = not now
+        if now:
             self.was_dragged = True
 
     def success(self, env: ToolUseEnv) -> bool:
@@ -57,4 +62,4 @@ class SuccessTracker:
             return picked(env)
         if self.motion == "dragging":
             return dragged(env)
-        return self.was_dragged and picked(env)
+        return bool(self.started_outside) and self.was_dragged and picked(env)
