@@ -15,6 +15,7 @@ derives from them the first detectable reason of a failure:
 ``never_grasped``               picking (or the pick of consecutive): no two-finger contact
 ``not_lifted``                  grasped, but never >= 5 cm up while held
 ``dropped``                     lifted while held at some frame, not held up at the end
+``started_in_close``            consecutive: the object already started in the close range
 ``other``                       failed, none of the above explains it
 ==============================  ==============================================================
 """
@@ -34,10 +35,11 @@ TOOL_NOT_RELEASED = "tool_not_released"
 NEVER_GRASPED = "never_grasped"
 NOT_LIFTED = "not_lifted"
 DROPPED = "dropped"
+STARTED_IN_CLOSE = "started_in_close"
 OTHER = "other"
 FAILURE_REASONS: tuple[str, ...] = (TOOL_NEVER_GRASPED, OBJECT_NOT_REACHED_CLOSE,
                                     OBJECT_LEFT_CLOSE, TOOL_NOT_RELEASED, NEVER_GRASPED,
-                                    NOT_LIFTED, DROPPED, OTHER)
+                                    NOT_LIFTED, DROPPED, STARTED_IN_CLOSE, OTHER)
 BOTH_FINGERS = frozenset({"l", "r"})
 
 
@@ -116,7 +118,12 @@ class OutcomeMonitor:
             return is_picked
         if self.motion == "dragging":
             return is_dragged
-        return self.tracker.was_dragged and is_picked
+        return self._started_outside() and self.tracker.was_dragged and is_picked
+
+    def _started_outside(self) -> bool:
+        """The sim's consecutive verdict also needs the object to start outside the close
+        range (``SuccessTracker.started_outside``; True where the tracker does not track it)."""
+        return bool(getattr(self.tracker, "started_outside", True))
 
     def finish(self, env: ToolUseEnv) -> Outcome:
         """Observe the final frame and return the verdict (the sim's) with its diagnostics."""
@@ -144,6 +151,8 @@ class OutcomeMonitor:
             return OBJECT_NOT_REACHED_CLOSE
         if self.motion == "dragging":
             return OBJECT_LEFT_CLOSE if not dragged(env) else OTHER
+        if self.motion == "consecutive" and not self._started_outside():
+            return STARTED_IN_CLOSE
         if self.motion == "consecutive" and tool_held and not self.object_grasped_ever:
             return TOOL_NOT_RELEASED
         if not self.object_grasped_ever:
