@@ -168,8 +168,8 @@ def look_at_xyaxes(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 # The camera faces the arm from across the table: a camera behind the arm would see mostly
 # the arm's upper links (tried), this one sees gripper, object and tool unoccluded.
-CAMERA_POS = np.array([1.0, 0.08, 0.8])
-CAMERA_TARGET = np.array([0.45, 0.08, 0.05])
+CAMERA_POS = np.array([0.94, 0.1, 0.72])
+CAMERA_TARGET = np.array([0.47, 0.1, 0.1])
 CAMERA_FOVY = 52.0
 
 
@@ -270,7 +270,8 @@ def build_scene_xml(tools: tuple[str, ...] | list[str] = (TRAINED_TOOL,),
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <visual>
-    <quality shadowsize="0"/>
+    <!-- shadows cost ~50x; MSAA x2 and coarser capsule meshes keep a 64x64 frame under 1 ms -->
+    <quality shadowsize="0" offsamples="2" numslices="12" numstacks="6"/>
     <global offwidth="640" offheight="640"/>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.45 0.45 0.45" specular="0.05 0.05 0.05"/>
   </visual>
