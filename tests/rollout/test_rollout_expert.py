@@ -64,3 +64,18 @@ def test_evaluator_reproduces_the_sims_expert_episode(motion: str) -> None:
             np.testing.assert_array_equal(np.float32(rec.object_pos), ep["object"][-1])
     finally:
         env.close()
+
+
+def test_cli_evaluates_a_layout_file_by_path(tmp_path) -> None:
+    from dava_core.evaluate_cli import main
+    from dava_sim.layouts import save_layouts
+
+    held_out = tmp_path / "held_out.json"
+    save_layouts(held_out, protocol_layouts(7, 2, ["picking"])["picking"])
+    out = tmp_path / "eval"
+    assert main(["--expert", "--layouts", f"picking={held_out}", "--motions", "picking",
+                 "--videos", "0", "--out", str(out), "--quiet"]) == 0
+    df = pd.read_csv(out / "trials.csv")
+    assert len(df) == 2 and df.success.all()
+    assert json.loads(df.layout[1])["object_x"] == json.loads(held_out.read_text())[
+        "layouts"][1]["object_x"]
