@@ -6,6 +6,8 @@ On batch 5 x T 120 x 64x64 (8 joints) with ``torch.set_num_threads(2)``:
     joints + info out; the step includes the next-image prediction), p50 / p99 in ms;
   * the proposed ``active_layered`` timed the same way in the same run, as the reference
     (``--no-reference`` skips it);
+  * multiply-accumulates of one teacher-forced forward pass (conv / linear / LSTM layers,
+    counted with hooks): a machine-independent figure to read noisy timings against;
   * a table of the parameter counts of all six registered models (64x64, 8 joints).
 
 Usage: .venv/bin/python benchmarks/bench_baselines.py [--iters 5] [--threads 2] [--device cpu]
@@ -84,6 +86,38 @@ def step_latency_ms(module, device: str, steps: int = 300, warmup: int = 20
     return float(np.percentile(lat, 50)), float(np.percentile(lat, 99))
 
 
+def forward_gmacs(module, batch: dict[str, torch.Tensor]) -> float:
+    """Multiply-accumulates (1e9) of ``compute_losses`` on ``batch``: conv, transposed conv,
+    linear, LSTM / LSTMCell layers (everything else is elementwise and not counted; the core
+    model's fused LSTM bank bypasses its cells, ~0.02 GMAC here, so it is missing)."""
+    total = [0]
+
+    def hook(layer: torch.nn.Module, inputs: tuple, output) -> None:
+        x = inputs[0]
+        if isinstance(layer, torch.nn.Conv2d):
+            k = layer.kernel_size[0] * layer.kernel_size[1]
+            total[0] += output.numel() * layer.in_channels // layer.groups * k
+        elif isinstance(layer, torch.nn.ConvTranspose2d):
+            k = layer.kernel_size[0] * layer.kernel_size[1]
+            total[0] += x.numel() * layer.out_channels // layer.groups * k
+        elif isinstance(layer, torch.nn.Linear):
+            total[0] += output.numel() * layer.in_features
+        elif isinstance(layer, torch.nn.LSTM | torch.nn.LSTMCell):
+            steps = x.numel() // x.shape[-1]
+            total[0] += steps * 4 * layer.hidden_size * (layer.input_size + layer.hidden_size)
+
+    kinds = (torch.nn.Conv2d, torch.nn.ConvTranspose2d, torch.nn.Linear, torch.nn.LSTM,
+             torch.nn.LSTMCell)
+    handles = [m.register_forward_hook(hook) for m in module.modules() if isinstance(m, kinds)]
+    try:
+        with torch.no_grad():
+            module.compute_losses(batch)
+    finally:
+        for h in handles:
+            h.remove()
+    return total[0] / 1e9
+
+
 def parameter_table() -> list[tuple[str, int]]:
     """(name, trainable parameters) of every registered model, proposed first."""
     names = sorted(available_models(), key=lambda n: (n != REFERENCE, n in BASELINES, n))
@@ -103,12 +137,14 @@ def main() -> None:
           f"{torch.get_num_threads()} threads, device {args.device}")
     batch = synthetic_batch(args.device)
     names = list(BASELINES) + ([] if args.no_reference else [REFERENCE])
-    print(f"{'model':<16} {'train s/it':>10} {'step p50 ms':>11} {'p99 ms':>7}")
+    print(f"{'model':<16} {'train s/it':>10} {'step p50 ms':>11} {'p99 ms':>7} "
+          f"{'fwd GMAC':>9}")
     for name in names:
         module = build(name, args.device)
         train = seconds_per_iteration(module, batch, args.iters, args.device)
         p50, p99 = step_latency_ms(module, args.device)
-        print(f"{name:<16} {train:>10.3f} {p50:>11.2f} {p99:>7.2f}", flush=True)
+        gmac = forward_gmacs(module, batch)
+        print(f"{name:<16} {train:>10.3f} {p50:>11.2f} {p99:>7.2f} {gmac:>9.2f}", flush=True)
     print()
     table = parameter_table()
     ref = dict(table)[REFERENCE]
