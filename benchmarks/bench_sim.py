@@ -13,7 +13,6 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
-
 from dava_sim.env import ToolUseEnv  # noqa: E402
 from dava_sim.expert import run_episode  # noqa: E402
 from dava_sim.layouts import MOTIONS, training_layouts  # noqa: E402

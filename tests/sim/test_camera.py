@@ -5,7 +5,6 @@ import json
 import mujoco
 import numpy as np
 import pytest
-
 from dava_sim.camera import camera_info, project
 from dava_sim.env import ToolUseEnv
 from dava_sim.layouts import training_layouts

@@ -6,7 +6,6 @@ runs with its waypoint/timing noise on (seeded per trial), as in data collection
 
 import numpy as np
 import pytest
-
 from dava_sim.env import NEUTRAL_JOINT, ToolUseEnv
 from dava_sim.expert import EPISODE_LENGTH, PHASES, ScriptedExpert, run_episode
 from dava_sim.layouts import MOTIONS, sample_test_layouts, training_layouts
@@ -51,7 +50,10 @@ def test_episode_shapes_and_neutral_ends(motion: str) -> None:
     assert PHASES[rec["phase"][0]] == "neutral" and PHASES[rec["phase"][-1]] == "neutral"
     np.testing.assert_allclose(rec["joint"][0, :7], NEUTRAL_JOINT[:7], atol=1e-3)
     np.testing.assert_allclose(rec["joint"][-1, :7], NEUTRAL_JOINT[:7], atol=0.03)
-    assert set(PHASES[p] for p in rec["phase"]) >= {"reach", "grasp", "lift"} or motion == "dragging"
+    phases = {PHASES[p] for p in rec["phase"]}
+    assert phases >= {"reach", "grasp", "lift", "return"}
+    if motion != "picking":
+        assert phases >= {"place", "drag", "release"}
     env.close()
 
 

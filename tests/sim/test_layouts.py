@@ -4,7 +4,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from dava_sim.layouts import (
     CLOSE_POSITIONS,
     CLOSE_RANGE,

@@ -3,7 +3,6 @@
 import mujoco
 import numpy as np
 import pytest
-
 from dava_sim.scene import TOOL_NAMES, build_scene_xml, tool_spec
 
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from dava_sim.env import ToolUseEnv
 from dava_sim.expert import EPISODE_LENGTH, ScriptedExpert
 from dava_sim.layouts import MOTIONS, training_layouts

@@ -139,7 +139,7 @@ class ScriptedExpert:
         start = self._last_pose()
         q = self._targets[-1][:7]
         for k in range(1, n + 1):
-            s = min_jerk(k / n)
+            s = float(min_jerk(k / n))
             pose = _Pose(start.pos + (goal.pos - start.pos) * s,
                          start.yaw + (goal.yaw - start.yaw) * s,
                          start.grip + (goal.grip - start.grip) * s)

@@ -11,7 +11,8 @@ import numpy as np
 
 from .scene import ARM_JOINTS, JOINT_RANGES
 
-# top-down gripper: hand z -> world -z, hand y -> world y (a pitch of pi), so the fingers close along world y
+# top-down gripper: hand z -> world -z, hand y -> world y (a pitch of pi), so the fingers
+# close along world y
 _R_DOWN = np.diag([-1.0, 1.0, -1.0])
 
 

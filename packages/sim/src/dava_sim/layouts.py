@@ -304,7 +304,7 @@ def sample_test_layouts(motion: str, n: int, seed: int, tool: str = TRAINED_TOOL
         ox, oy = _sample_point(rng, region, objects)
         tx, ty = _sample_point(rng, TOOL_RANGE, TOOL_POSITIONS)
         tools = [ToolPlacement(tool, tx, ty, float(rng.uniform(*TOOL_YAW_RANGE)))]
-        for name, slot in zip(distractors, DISTRACTOR_SLOTS):
+        for name, slot in zip(distractors, DISTRACTOR_SLOTS, strict=False):
             dx, dy = float(rng.uniform(*slot.x)), float(rng.uniform(*slot.y))
             tools.append(ToolPlacement(name, dx, dy, float(rng.uniform(-0.15, 0.15))))
         lay = Layout(ox, oy, tools)

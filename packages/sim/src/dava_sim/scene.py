@@ -190,7 +190,8 @@ def _arm_xml() -> str:
         rgba = RGBA_ARM if i % 2 == 0 else RGBA_ARM_DARK
         open_tags.append(
             f'<body name="{name}" pos="0 0 {off}" gravcomp="1">'
-            f'<joint name="j{i + 1}" axis="{axis}" range="{lo} {hi}" damping="{2.0 if i < 4 else 1.0}"'
+            f'<joint name="j{i + 1}" axis="{axis}" range="{lo} {hi}"'
+            f' damping="{2.0 if i < 4 else 1.0}"'
             f' armature="{0.1 if i < 4 else 0.05}"/>'
             f'<geom class="arm" type="capsule" fromto="0 0 0 0 0 {length}" size="{rad}"'
             f' mass="{mass}" rgba="{rgba}"/>'
@@ -201,7 +202,8 @@ def _arm_xml() -> str:
     tip_z = fz + FINGER_LENGTH - TIP_SITE_FROM_END
     hand = f"""
 <body name="hand" pos="0 0 0.05" gravcomp="1">
-  <geom class="arm" type="box" pos="0 0 0.012" size="0.025 0.055 0.012" mass="0.6" rgba="{RGBA_ARM_DARK}"/>
+  <geom class="arm" type="box" pos="0 0 0.012" size="0.025 0.055 0.012" mass="0.6"
+        rgba="{RGBA_ARM_DARK}"/>
   <site name="gripper_tip" pos="0 0 {tip_z}" size="0.004" rgba="1 0 0 0"/>
   <body name="finger_l" pos="0 0 {fz}" gravcomp="1">
     <joint name="finger_l" type="slide" axis="0 1 0" range="0 0.04" damping="5" armature="0.05"/>
@@ -222,7 +224,8 @@ def _object_xml() -> str:
   <freejoint name="object"/>
   <geom name="object_body" class="prop" type="cylinder" size="{OBJECT_RADIUS} {h / 2}" mass="0.22"
         rgba="{RGBA_BOTTLE}"/>
-  <geom name="object_neck" class="prop" type="cylinder" pos="0 0 {h / 2 + 0.0075}" size="0.014 0.0075"
+  <geom name="object_neck" class="prop" type="cylinder" pos="0 0 {h / 2 + 0.0075}"
+        size="0.014 0.0075"
         mass="0.01" rgba="{RGBA_BOTTLE_HEAD}"/>
   <geom name="object_head" class="prop" type="box" pos="0.006 0 {OBJECT_TOP_Z - h / 2 - 0.0075}"
         size="0.02 0.012 0.0075" mass="0.01" rgba="{RGBA_BOTTLE_HEAD}"/>
@@ -283,7 +286,9 @@ def build_scene_xml(tools: tuple[str, ...] | list[str] = (TRAINED_TOOL,),
       <geom type="box" contype="1" conaffinity="1" condim="4" friction="1.5 0.02 0.0001"
             rgba="{RGBA_FINGER}" mass="0.05" priority="1"/>
     </default>
-    <default class="prop"><geom contype="1" conaffinity="1" condim="4" friction="0.5 0.005 0.0001"/></default>
+    <default class="prop">
+      <geom contype="1" conaffinity="1" condim="4" friction="0.5 0.005 0.0001"/>
+    </default>
   </default>
   <worldbody>
     <light name="sun" directional="true" pos="0.5 0 2" dir="-0.2 0.1 -1" diffuse="0.5 0.5 0.5"
@@ -292,7 +297,8 @@ def build_scene_xml(tools: tuple[str, ...] | list[str] = (TRAINED_TOOL,),
           contype="1" conaffinity="1" condim="3" friction="0.3 0.005 0.0001"/>
     <camera name="head" pos="{_f(*CAMERA_POS)}" xyaxes="{_f(*xy)}" fovy="{CAMERA_FOVY}"/>
     <body name="base" pos="0 0 0">
-      <geom class="arm" type="cylinder" pos="0 0 0.075" size="0.08 0.075" mass="5" rgba="{RGBA_ARM_DARK}"/>
+      <geom class="arm" type="cylinder" pos="0 0 0.075" size="0.08 0.075" mass="5"
+            rgba="{RGBA_ARM_DARK}"/>
       {_arm_xml()}
     </body>
     {_object_xml()}
@@ -302,7 +308,9 @@ def build_scene_xml(tools: tuple[str, ...] | list[str] = (TRAINED_TOOL,),
   <contact><exclude body1="finger_l" body2="finger_r"/></contact>
   <tendon>
     <!-- length = finger separation [m] -->
-    <fixed name="opening"><joint joint="finger_l" coef="1"/><joint joint="finger_r" coef="1"/></fixed>
+    <fixed name="opening">
+      <joint joint="finger_l" coef="1"/><joint joint="finger_r" coef="1"/>
+    </fixed>
   </tendon>
   <equality><joint joint1="finger_l" joint2="finger_r" polycoef="0 1 0 0 0"/></equality>
   <actuator>
