@@ -20,7 +20,7 @@ $(STAMP): $(INSTALL_INPUTS)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c constraints.txt torch
 	$(BIN)/python -m pip install --quiet -c constraints.txt \
-	  $(foreach p,$(PACKAGES),-e $(p)) -e '.[dev]'
+	  -e packages/sim -e 'packages/core[slurm]' -e packages/baselines -e '.[dev]'
 	@touch $(STAMP)
 	@echo "dava: .venv ready"
 
