@@ -70,9 +70,10 @@ def test_policy_step_in_raw_units_reproduces_teacher_forcing(trained, name: str)
     images = np.stack([ep.image, ep.image[::-1]])  # batch of 2 different sequences
     joints = np.stack([ep.joint, ep.joint[::-1]])
     policy.reset(2)
-    preds, coords = [], []
+    preds, coords, states = [], [], []
     for t in range(ep.length):
         nxt, info = policy.step(images[:, t], joints[:, t])
+        states.append(info["state/lstm"])
         assert nxt.dtype == np.float32 and nxt.shape == (2, J)
         assert info["coords"].shape == (2, 4, 2) and info["heatmaps"].shape == (2, 4, 2, 2)
         np.testing.assert_allclose(info["heatmaps"].sum((-1, -2)), 1.0, rtol=1e-5)
@@ -84,6 +85,8 @@ def test_policy_step_in_raw_units_reproduces_teacher_forcing(trained, name: str)
     expect = norm.denormalize_joint_np(out["joint"].numpy())
     np.testing.assert_allclose(np.stack(preds, 1), expect, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(np.stack(coords, 1), out["coords"].numpy(), atol=1e-5)
+    # the recorded LSTM states are the teacher-forced ones too (rollouts save them for PCA)
+    np.testing.assert_allclose(np.stack(states, 1), out["state"].numpy(), atol=1e-5)
 
 
 def test_load_policy_checks_and_reset(trained) -> None:

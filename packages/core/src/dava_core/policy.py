@@ -95,6 +95,8 @@ class ModelPolicy:
         next_norm = out["joint"].detach().cpu().numpy()
         next_raw = self.normalizer.denormalize_joint_np(next_norm).astype(np.float32)
         info = {k: v.detach().cpu().numpy() for k, v in out.items() if k not in _NOT_INFO}
+        if "state" in out:  # every LSTM's h and c, (B, S): the rollout can record them
+            info["state/lstm"] = out["state"].detach().cpu().numpy()
         return next_raw, info
 
 
