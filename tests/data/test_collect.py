@@ -2,15 +2,14 @@
 
 from pathlib import Path
 
+import dava_sim.collect as collect_mod
 import numpy as np
 import pytest
-from PIL import Image, ImageSequence
-
-import dava_sim.collect as collect_mod
 from dava_sim.collect import CollectConfig, collect, main
 from dava_sim.dataset import array_checksum, read_dataset
 from dava_sim.viewer import contact_sheet, find_episode, write_video
 from dava_sim.viewer import main as view_main
+from PIL import Image, ImageSequence
 
 
 def small(out: Path, seed: int = 0) -> CollectConfig:

@@ -5,7 +5,6 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from dava_sim.dataset import (
     SCHEMA_VERSION,
     DatasetError,

@@ -77,7 +77,9 @@ class Episode:
             raise DatasetError(f"episode {self.name!r}: image must be uint8 (T,H,W,3), "
                                f"got {self.image.dtype} {self.image.shape}")
         if self.joint.ndim != 2:
-            raise DatasetError(f"episode {self.name!r}: joint must be (T,J), got {self.joint.shape}")
+            raise DatasetError(
+                f"episode {self.name!r}: joint must be (T,J), got {self.joint.shape}"
+            )
         for key, arr in [("image", self.image), ("phase", self.phase)] + list(
             self.privileged.items()
         ):
@@ -211,7 +213,9 @@ def _check_root(path: Path, f: h5py.File) -> dict[str, Any]:
         )
     missing = [k for k in REQUIRED_ROOT_ATTRS if k not in attrs]
     if missing:
-        raise DatasetError(f"dataset {path} lacks root attribute(s) {missing}; re-run `dava-collect`")
+        raise DatasetError(
+            f"dataset {path} lacks root attribute(s) {missing}; re-run `dava-collect`"
+        )
     return attrs
 
 
