@@ -314,3 +314,54 @@ def sample_test_layouts(motion: str, n: int, seed: int, tool: str = TRAINED_TOOL
             continue
         out.append(lay)
     return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``dava-layouts``: write a seeded layout set to a file that ``dava-eval --layouts`` reads.
+
+    Examples::
+
+        dava-layouts --motion dragging --n 30 --seed 7 --out layouts/drag30.yaml
+        dava-layouts --motion dragging --n 10 --tool rake --distractors squeegee --out rake.yaml
+        dava-layouts --motion consecutive --n 10 --relocate-at 60 --out relocate.yaml
+    """
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="dava-layouts", description=main.__doc__.split("\n")[0])
+    p.add_argument("--motion", required=True, choices=MOTIONS)
+    p.add_argument("--n", type=int, default=30, help="number of layouts (30)")
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--tool", default=TRAINED_TOOL, help=f"tool used: {', '.join(TOOL_NAMES)}")
+    p.add_argument("--distractors", nargs="*", default=[], help="extra tools on the table")
+    p.add_argument("--relocate-at", type=int, default=None, metavar="STEP",
+                   help="move the object back to a distant position before control step STEP "
+                        "(the paper's unexpected-situation test, after a drag)")
+    p.add_argument("--out", type=Path, required=True, help=".yaml, .yml or .json")
+    a = p.parse_args(argv)
+    try:
+        if a.n < 1:
+            raise ValueError(f"--n {a.n}: need at least one layout")
+        for name in [a.tool, *a.distractors]:
+            tool_spec_check(name)
+        layouts = sample_test_layouts(a.motion, a.n, a.seed, tool=a.tool,
+                                      distractors=tuple(a.distractors))
+        if a.relocate_at is not None:
+            rng = np.random.default_rng(a.seed + 1)
+            for lay in layouts:
+                x, y = _sample_point(rng, DISTANT_RANGE, DISTANT_POSITIONS)
+                lay.events.append(RelocateEvent(a.relocate_at, x, y))
+                validate_layout(lay)
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        save_layouts(a.out, layouts)
+    except ValueError as exc:  # LayoutError included
+        print(f"dava-layouts: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"dava-layouts: wrote {len(layouts)} {a.motion} layouts to {a.out}")
+    return 0
+
+
+def tool_spec_check(name: str) -> None:
+    """Raise LayoutError naming ``name`` and the valid tools if it is unknown."""
+    if name not in TOOLS:
+        raise LayoutError(f"unknown tool {name!r}; valid tools: {', '.join(TOOL_NAMES)}")
