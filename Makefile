@@ -1,5 +1,8 @@
 # dava: the README's commands. Every target bootstraps .venv through `install`.
 SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
+# pip warns about local package mirrors of this machine that do not exist; keep the log readable.
+QUIET_PIP := 2> >(grep -v "is ignored: it is neither" >&2)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -17,19 +20,31 @@ install: $(STAMP)
 # Re-runs only when a pyproject or the constraints change: a second `make install` installs nothing.
 $(STAMP): $(INSTALL_INPUTS)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt torch
+	$(BIN)/python -m pip install --quiet --upgrade pip $(QUIET_PIP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt torch $(QUIET_PIP)
 	$(BIN)/python -m pip install --quiet -c constraints.txt \
-	  -e packages/sim -e 'packages/core[slurm]' -e packages/baselines -e '.[dev]'
+	  -e packages/sim -e 'packages/core[slurm]' -e packages/baselines -e '.[dev]' $(QUIET_PIP)
 	@touch $(STAMP)
 	@echo "dava: .venv ready"
 
 DATA := data/tooluse.h5
 
+# Table I: collect (kept when up to date), the sweep (six models + the expert, one seed; cells
+# with a FINISHED run are skipped, killed ones resumed: re-run `make table` after an
+# interruption), then the report, which is written even when a job failed (failed runs are
+# listed as excluded); the sweep's exit status is kept. TABLE_PRESET=smoke for a 2-minute run.
+TABLE_PRESET ?= quick
+TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
+
 table: install
-	$(BIN)/dava-collect --out $(DATA) --skip-existing
-	$(BIN)/dava-view $(DATA) --sheet reports/dataset/contact_sheet.png
-	@echo "dava: dataset $(DATA); contact sheet reports/dataset/contact_sheet.png"
+	@home="$${DAVA_HOME:-$(CURDIR)}"; \
+	$(BIN)/dava-collect --out "$$home/$(DATA)" --skip-existing --quiet || exit $$?; \
+	$(BIN)/dava-train --multirun --config-dir sweeps --config-name table1 \
+	  experiment=$(TABLE_PRESET) seed=0; status=$$?; \
+	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \
+	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \
+	echo "dava: compare the runs in the MLflow UI: make ui  (then open http://127.0.0.1:$${DAVA_UI_PORT:-5000}, experiment $(TABLE_EXPERIMENT))"; \
+	exit $$status
 
 collect: install
 	$(BIN)/dava-collect --out $(DATA)

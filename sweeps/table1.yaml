@@ -1,5 +1,7 @@
-# Table I: the six models x seeds as one Hydra multirun, jobs in parallel through joblib.
+# Table I: the six models x seeds, plus the scripted expert (evaluation only, same trials), as
+# one Hydra multirun, jobs in parallel through joblib.
 #   dava-train --multirun --config-dir sweeps --config-name table1                 # quick, 3 seeds
+#   dava-train --multirun --config-dir sweeps --config-name table1 seed=0          # make table
 #   dava-train --multirun --config-dir sweeps --config-name table1 experiment=paper \
 #       seed=0,1,2,3,4 hydra.launcher.n_jobs=3
 # Running the same command again skips cells that already have a FINISHED run and resumes
@@ -10,6 +12,8 @@ defaults:
   - _self_
 
 sweep_name: table1
+trainer:
+  progress_bar: false   # parallel jobs share one terminal
 torch_threads: ${dava_threads_per_job:${hydra:launcher.n_jobs}}
 tracking:
   experiment: table1-${preset}
@@ -21,5 +25,5 @@ hydra:
     n_jobs: 2
   sweeper:
     params:
-      model: active_layered,vanilla_fcn,fcn_attention,active_single,passive_layered,passive_single
+      model: active_layered,vanilla_fcn,fcn_attention,active_single,passive_layered,passive_single,expert
       seed: 0,1,2

@@ -11,6 +11,8 @@ defaults:
   - _self_
 
 sweep_name: table1
+trainer:
+  progress_bar: false
 torch_threads: ${hydra:launcher.cpus_per_task}
 tracking:
   experiment: table1-${preset}
@@ -31,5 +33,5 @@ hydra:
     max_num_timeout: 3     # requeue on time-out; the job resumes its MLflow run and checkpoint
   sweeper:
     params:
-      model: active_layered,vanilla_fcn,fcn_attention,active_single,passive_layered,passive_single
+      model: active_layered,vanilla_fcn,fcn_attention,active_single,passive_layered,passive_single,expert
       seed: 0,1,2

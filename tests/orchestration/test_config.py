@@ -28,8 +28,9 @@ def _compose(name: str, overrides: list[str], out: Path, sweeps: bool = False) -
 @pytest.mark.parametrize("preset", dc.PRESETS)
 def test_every_preset_composes_and_validates(preset: str, tmp_path: Path) -> None:
     cfg = _compose("config", [f"experiment={preset}"], tmp_path)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    del resolved["hydra"]
+    plain = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
+    resolved = OmegaConf.to_container(plain, resolve=True)
+    assert "hydra" not in resolved
     assert cfg.preset == preset and cfg.model.name == "active_layered"
     assert cfg.paths.output_dir == str(tmp_path)
     assert Path(cfg.data.path).is_absolute() and cfg.data.path.endswith(".h5")
@@ -49,7 +50,7 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
     dc.validate(cfg, check_dataset=False)
     if model == "active_layered":
         m = cfg.model
-        assert (m.q_dim, m.v_dim, m.heads, m.shared_units, m.modal_units) == (10, 10, 4, 20, 30)
+        assert (m.q_dim, m.v_dim, m.heads, m.shared_hidden, m.modal_hidden) == (10, 10, 4, 20, 30)
         assert (m.alpha_feat, m.alpha_coord, m.alpha_joint) == (0.001, 0.0001, 0.9)
         assert (m.query, m.predictor) == ("active", "layered")
 
@@ -59,7 +60,7 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
 def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
     cfg = _compose(sweep, [f"experiment={preset}"], tmp_path, sweeps=True)
     params = cfg.hydra.sweeper.params
-    assert params.model.split(",") == list(dc.TABLE_MODELS)
+    assert params.model.split(",") == list(dc.SWEEP_MODELS)
     assert params.seed.split(",") == ["0", "1", "2"]
     assert cfg.sweep_name == "table1" and cfg.tracking.experiment == f"table1-{preset}"
     launcher = cfg.hydra.launcher._target_
@@ -70,6 +71,42 @@ def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
         assert launcher.endswith("SlurmLauncher") and cfg.hydra.launcher.gpus_per_node == 1
         assert cfg.torch_threads == cfg.hydra.launcher.cpus_per_task
     dc.validate(cfg, check_dataset=False)
+
+
+@pytest.mark.parametrize("model", [m for m in dc.MODELS if m != dc.EXPERT])
+def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Path) -> None:
+    """The yaml keys are the modules' own field names: every key reaches the module."""
+    from dava_core.registry import build_module
+
+    cfg = _compose("config", [f"model={model}"], tmp_path)
+    arch, loss = dc.module_kwargs(cfg.model)
+    module = build_module(model, joint_dim=8, model=arch, loss=loss, image_size=[64, 64])
+    for key, value in {**arch, **loss}.items():
+        source = module.hparams["model"] if key in arch else module.hparams["loss"]
+        assert source[key] == value, key
+    set_keys = {k for k, v in OmegaConf.to_container(cfg.model).items() if v is not None}
+    assert set_keys - {"name"} == set(arch) | set(loss)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["model.rnn_units=64"], "model.rnn_units does not apply to model 'active_layered'"),
+    (["model.heads=0"], "model.heads must be > 0, got 0"),
+    (["model=fcn_attention", "model.strides=[2,1]"], "model 'fcn_attention': strides needs 3"),
+    (["model=vanilla_fcn", "model.q_dim=3"], "model.q_dim does not apply to model 'vanilla_fcn'"),
+])
+def test_model_keys_are_checked_against_the_module(overrides: list[str], message: str,
+                                                   tmp_path: Path) -> None:
+    cfg = _compose("config", overrides, tmp_path)
+    with pytest.raises(dc.ConfigError, match=message):
+        dc.validate(cfg, check_dataset=False)
+
+
+def test_the_expert_needs_no_dataset_and_takes_no_model_keys(tmp_path: Path) -> None:
+    cfg = _compose("config", ["model=expert", "data.path=/nonexistent.h5"], tmp_path)
+    dc.validate(cfg)
+    cfg = _compose("config", ["model=expert", "model.heads=4"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="model 'expert' takes no model.\\* keys"):
+        dc.validate(cfg, check_dataset=False)
 
 
 def test_threads_are_divided_among_jobs() -> None:

@@ -8,6 +8,7 @@ the schema first in its defaults, so every composed config is type-checked by Om
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 from dataclasses import dataclass, field
@@ -31,10 +32,14 @@ MODELS: dict[str, tuple[str | None, str | None]] = {
     "passive_single": ("passive", "single"),
     "vanilla_fcn": (None, None),
     "fcn_attention": (None, None),
+    "expert": (None, None),  # the scripted expert: a cell that only evaluates
 }
+EXPERT = "expert"
 # Column order of the paper's Table I.
 TABLE_MODELS: tuple[str, ...] = ("active_layered", "vanilla_fcn", "fcn_attention",
                                  "active_single", "passive_layered", "passive_single")
+# The cells of the Table I sweep: the six models, then the expert reference column.
+SWEEP_MODELS: tuple[str, ...] = (*TABLE_MODELS, EXPERT)
 PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
 
 
@@ -57,26 +62,47 @@ class DataConfig:
 
 @dataclass
 class ModelConfig:
-    """Hyperparameters of one model (DESIGN, "The models"). ``query``/``predictor`` are set for
-    the Active/Passive x Layered/Single family and None for the two existing models."""
+    """Hyperparameters of one model: the union of the keys the registered modules take, under
+    the modules' own field names, so ``cfg.model`` flows straight into
+    :func:`dava_core.registry.build_module` (see :func:`module_kwargs`).
+
+    ``null`` means "the module's default". Which keys a model takes, and which of them are
+    network (``model=``) or loss (``loss=``) keys, is read from the module's own config
+    dataclasses (:func:`config_classes`); a key set for a model that does not take it is an
+    error. ``query``/``predictor`` are set for the Active/Passive x Layered/Single family and
+    null for the two existing models and the expert.
+    """
 
     name: str = MISSING
     query: str | None = None  # active | passive
     predictor: str | None = None  # layered | single
-    conv_filters: list[int] = field(default_factory=lambda: [30, 30])  # then q_dim * heads
-    kernel_size: int = 3
-    stride: int = 2
-    q_dim: int = 10
-    v_dim: int = 10
-    heads: int = 4
-    query_units: list[int] = field(default_factory=lambda: [300, 100, 60])
-    shared_units: int = 20
-    modal_units: int = 30
-    rnn_units: int = 50  # the existing models' single recurrent layer
-    alpha_feat: float = 0.001
-    alpha_coord: float = 0.0001
-    alpha_joint: float = 0.9
-    alpha_image: float = 0.1  # the existing models' image prediction loss
+    # -- the attention family: dava_core.model.ModelConfig
+    heads: int | None = None  # N (FCN Attention: keypoints)
+    q_dim: int | None = None
+    v_dim: int | None = None
+    fcn_hidden: list[int] | None = None  # FCN filters before the last layer (q_dim x heads)
+    kernel: int | None = None
+    stride: int | None = None  # also Vanilla FCN
+    query_hidden: list[int] | None = None  # Active query MLP, then q_dim x heads
+    modal_hidden: int | None = None
+    shared_hidden: int | None = None
+    shared_input: str | None = None  # previous | current
+    single_hidden: int | None = None
+    # -- the existing models: dava_baselines VanillaFCNConfig / FCNAttentionConfig
+    conv_filters: list[int] | None = None
+    kernel_size: int | None = None
+    strides: list[int] | None = None
+    feat_dim: int | None = None
+    rnn_units: int | None = None
+    temperature: float | None = None
+    heatmap_size: float | None = None
+    # -- losses: dava_core.loss.LossConfig, dava_baselines.loss.*LossConfig
+    alpha_feat: float | None = None
+    alpha_coord: float | None = None
+    alpha_joint: float | None = None
+    alpha_image: float | None = None
+    stop_target_grad: bool | None = None
+    neutral_weight: float | None = None
 
 
 @dataclass
@@ -94,6 +120,7 @@ class TrainerConfig:
     val_every_n_epochs: int = 10
     checkpoint_every_n_epochs: int = 50
     log_every_n_epochs: int = 1
+    progress_bar: bool | None = None  # None: a progress bar only on an interactive terminal
 
 
 @dataclass
@@ -106,6 +133,7 @@ class EvalConfig:
     seed: int = 1000
     horizon_margin: float = 1.2  # rollout steps = margin x demonstration length
     record_videos: int = 2  # videos per motion, with attention overlays
+    batch_size: int = 30  # trials advanced together (one batched policy.step per control step)
     checkpoint: str = "last"  # the primary number is the last checkpoint, never the best
 
 
@@ -199,19 +227,99 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
                           f"got {t.max_epochs}")
     _positive(t.lr, "trainer.lr")
     _positive(cfg.data.batch_size, "data.batch_size")
-    for key in ("q_dim", "v_dim", "heads", "shared_units", "modal_units", "rnn_units"):
-        _positive(getattr(m, key), f"model.{key}")
-    for key in ("alpha_feat", "alpha_coord", "alpha_joint", "alpha_image"):
-        _positive(getattr(m, key), f"model.{key}", allow_zero=True)
+    _positive(t.val_every_n_epochs, "trainer.val_every_n_epochs")
+    _positive(t.checkpoint_every_n_epochs, "trainer.checkpoint_every_n_epochs")
+    if t.gradient_clip_val is not None:
+        _positive(t.gradient_clip_val, "trainer.gradient_clip_val")
+    for key in ("heads", "q_dim", "v_dim", "kernel", "stride", "modal_hidden", "shared_hidden",
+                "single_hidden", "kernel_size", "feat_dim", "rnn_units", "temperature",
+                "heatmap_size"):
+        if getattr(m, key) is not None:
+            _positive(getattr(m, key), f"model.{key}")
+    for key in ("alpha_feat", "alpha_coord", "alpha_joint", "alpha_image", "neutral_weight"):
+        if getattr(m, key) is not None:
+            _positive(getattr(m, key), f"model.{key}", allow_zero=True)
+    module_kwargs(m)  # every key set applies to this model and its config accepts the values
     unknown = sorted(set(cfg.eval.motions) - {"picking", "dragging", "consecutive"})
     if unknown:
         raise ConfigError(f"eval.motions has unknown motion(s) {unknown}; "
                           "valid: picking, dragging, consecutive")
     _positive(cfg.eval.trials_per_motion, "eval.trials_per_motion")
+    _positive(cfg.eval.batch_size, "eval.batch_size")
+    _positive(cfg.eval.record_videos, "eval.record_videos", allow_zero=True)
+    _positive(cfg.eval.horizon_margin, "eval.horizon_margin")
+    if cfg.eval.checkpoint != "last":
+        raise ConfigError(f"eval.checkpoint={cfg.eval.checkpoint!r}: only 'last' is evaluated "
+                          "(DESIGN: the primary number is the last checkpoint, never the best)")
+    if cfg.eval.layouts is not None and not Path(cfg.eval.layouts).is_file():
+        raise ConfigError(f"eval.layouts file {cfg.eval.layouts} does not exist; give a layout "
+                          "set (.yaml/.json) or null for the seeded test layouts")
     if cfg.torch_threads is not None:
         _positive(cfg.torch_threads, "torch_threads")
-    if check_dataset:
+    if check_dataset and m.name != EXPERT:  # the expert plans from the simulator state
         check_dataset_matches(cfg)
+
+
+_FAMILY_CONFIGS = ("dava_core.model:ModelConfig", "dava_core.loss:LossConfig")
+
+
+def config_classes(name: str) -> tuple[type, type] | None:
+    """The (network, loss) config dataclasses behind model ``name``'s ``model=`` and
+    ``loss=`` dicts; None for the expert (no keys)."""
+    if name == EXPERT:
+        return None
+    if MODELS.get(name, (None, None))[0] is not None:  # the attention family: one module
+        import importlib
+
+        out = []
+        for spec in _FAMILY_CONFIGS:
+            mod, _, attr = spec.partition(":")
+            out.append(getattr(importlib.import_module(mod), attr))
+        return out[0], out[1]
+    from dava_core.registry import get_builder
+
+    try:
+        builder = get_builder(name)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    mcls, lcls = (getattr(builder, "model_config_cls", None),
+                  getattr(builder, "loss_config_cls", None))
+    if mcls is None or lcls is None:
+        raise ConfigError(f"model {name!r} ({builder!r}) declares no model_config_cls / "
+                          "loss_config_cls, so its model.* keys cannot be checked")
+    return mcls, lcls
+
+
+def module_kwargs(m: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``cfg.model`` -> the ``(model, loss)`` dicts for :func:`build_module`: the keys set
+    (not null), each sent to the config dataclass that has it, both checked by that class's
+    ``from_dict`` (unknown keys, value checks). Raises :class:`ConfigError`."""
+    name = str(m.name)
+    container = OmegaConf.to_container(m, resolve=True) if OmegaConf.is_config(m) else dict(m)
+    assert isinstance(container, dict)
+    given: dict[str, Any] = {str(k): v for k, v in container.items()
+                             if k != "name" and v is not None}
+    classes = config_classes(name)
+    if classes is None:
+        if given:
+            raise ConfigError(f"model {name!r} takes no model.* keys, got "
+                              f"{', '.join(sorted(given))}")
+        return {}, {}
+    mcls, lcls = classes
+    mkeys = {f.name for f in dataclasses.fields(mcls)}
+    lkeys = {f.name for f in dataclasses.fields(lcls)}
+    stray = sorted(set(given) - mkeys - lkeys)
+    if stray:
+        raise ConfigError(f"model.{stray[0]} does not apply to model {name!r}; its keys: "
+                          f"{', '.join(sorted(mkeys | lkeys))}")
+    model = {k: v for k, v in given.items() if k in mkeys}
+    loss = {k: v for k, v in given.items() if k in lkeys}
+    for cls, d in ((mcls, model), (lcls, loss)):
+        try:
+            cls.from_dict(d)  # type: ignore[attr-defined]
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"model {name!r}: {exc}") from None
+    return model, loss
 
 
 def check_dataset_matches(cfg: Any) -> dict[str, Any]:

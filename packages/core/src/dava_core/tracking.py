@@ -75,8 +75,10 @@ TAG_GIT_DIRTY = "dava.git_dirty"
 TAG_ERROR = "dava.error"
 TAG_RUN_NAME = "mlflow.runName"
 
-# Top-level config keys that do not change a result: excluded from the cell's config hash.
-NON_IDENTITY_KEYS: tuple[str, ...] = ("paths", "tracking", "hydra", "torch_threads", "sweep_name")
+# Config keys (top-level, or dotted paths) that do not change a result: excluded from the
+# cell's config hash.
+NON_IDENTITY_KEYS: tuple[str, ...] = ("paths", "tracking", "hydra", "torch_threads", "sweep_name",
+                                      "trainer.progress_bar", "data.num_workers")
 
 _MAX_PARAMS_PER_BATCH = 100  # mlflow.utils.validation.MAX_PARAMS_TAGS_PER_BATCH
 _MAX_METRICS_PER_BATCH = 1000  # MAX_METRICS_PER_BATCH
@@ -298,9 +300,10 @@ def _text(value: Any) -> str:
 
 
 def config_hash(cfg: Any, exclude: tuple[str, ...] = NON_IDENTITY_KEYS) -> str:
-    """A short stable hash of the config's result-relevant part (top-level ``exclude`` keys
-    dropped), identifying a sweep cell together with model and seed."""
-    flat = {k: _text(v) for k, v in flatten(cfg).items() if k.split(".")[0] not in exclude}
+    """A short stable hash of the config's result-relevant part (``exclude`` keys and the
+    keys below them dropped), identifying a sweep cell together with model and seed."""
+    flat = {k: _text(v) for k, v in flatten(cfg).items()
+            if not any(k == e or k.startswith(e + ".") for e in exclude)}
     return hashlib.sha256(json.dumps(flat, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -453,9 +456,11 @@ def open_cell(
     dataset_checksum: str | None = None,
     skip_finished: bool = True,
     resume: bool = True,
+    extra_tags: Mapping[str, str] | None = None,
 ) -> Cell:
     """Decide skip/resume/new for the cell and, unless skipping, leave a RUNNING run with its
-    tags and params logged. This is what ``dava-train`` calls first."""
+    tags and params logged. This is what ``dava-train`` calls first. ``extra_tags`` go on a
+    new run only (e.g. where its checkpoints live, so a resumed job finds them)."""
     exp_id = get_or_create_experiment(client, experiment)
     h = config_hash(cfg)
     if skip_finished and (done := find_finished_run(client, exp_id, model, seed, h)):
@@ -464,7 +469,7 @@ def open_cell(
         resume_run(client, old.info.run_id)
         return Cell("resume", old.info.run_id, exp_id)
     run = start_run(client, exp_id, model=model, seed=seed, cfg_hash=h, preset=preset,
-                    sweep=sweep, dataset_checksum=dataset_checksum)
+                    sweep=sweep, dataset_checksum=dataset_checksum, extra_tags=extra_tags)
     log_params(client, run.info.run_id, cfg)
     return Cell("new", run.info.run_id, exp_id)
 

@@ -44,6 +44,7 @@ def fit_model(
     callbacks: Sequence[Callback] = (),
     progress_bar: bool = True,
     trainer_kwargs: dict[str, Any] | None = None,
+    ckpt_path: str | os.PathLike[str] | None = None,
 ) -> tuple[Path, L.Trainer]:
     """Train registered model ``model_name`` on the HDF5 dataset at ``data_path``.
 
@@ -51,6 +52,7 @@ def fit_model(
     ``out_dir/checkpoints``: ``last.ckpt`` (always, the primary result) plus the latest epoch.
     ``model`` / ``loss`` are the model's config dicts (e.g. ModelConfig / LossConfig fields for
     the attention family); ``accelerator="auto"`` picks CUDA when present, else CPU.
+    ``ckpt_path``: a checkpoint to resume from (Lightning restores weights, optimiser, epoch).
     Returns ``(path of last.ckpt, trainer)``; metrics are in ``trainer.callback_metrics``.
     """
     L.seed_everything(seed, workers=True)
@@ -62,7 +64,8 @@ def fit_model(
                           normalizer=dm.normalizer.to_dict(), image_size=list(dm.image_size))
     ckpt_cb = ModelCheckpoint(dirpath=out / "checkpoints", filename="epoch{epoch:05d}",
                               auto_insert_metric_name=False, monitor=None, save_top_k=1,
-                              save_last=True, every_n_epochs=checkpoint_every_n_epochs)
+                              save_last=True, every_n_epochs=checkpoint_every_n_epochs,
+                              save_on_train_epoch_end=True)
     cbs: list[Callback] = [ckpt_cb, *callbacks]
     if progress_bar:
         cbs.append(RichProgressBar())
@@ -76,5 +79,5 @@ def fit_model(
         kwargs["limit_val_batches"] = 0
     kwargs.update(trainer_kwargs or {})
     trainer = L.Trainer(**kwargs)
-    trainer.fit(module, datamodule=dm)
+    trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
     return Path(ckpt_cb.last_model_path), trainer

@@ -23,7 +23,7 @@ hydra:
     dir: ${paths.root}/outputs/${preset}/${model.name}-s${seed}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: ${paths.root}/multirun/${hydra.job.config_name}/${preset}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${model.name}-s${seed}
+    subdir: ${hydra.job.num}_${model.name}-s${seed}   # unique per job, whatever the sweep varies
   job:
     chdir: false
   callbacks:

@@ -1,16 +1,20 @@
 # Active query x single predictor (paper Section III; DESIGN, "The models").
+# Keys = the fields of dava_core.model.ModelConfig and dava_core.loss.LossConfig (the dicts
+# build_module takes as model= and loss=); null = the module's default.
 name: active_single
 query: active          # active: query from h_shared; passive: a learned query per head
 predictor: single      # layered: shared + modal LSTMs; single: one LSTM over all modalities
-conv_filters: [30, 30]   # FCN1/FCN2; the third layer has q_dim x heads filters
-kernel_size: 3
-stride: 2
-q_dim: 10
+heads: 4                      # N
+q_dim: 10                     # = k_dim
 v_dim: 10
-heads: 4
-query_units: [300, 100, 60]   # then q_dim x heads
-shared_units: 20
-modal_units: 30
+fcn_hidden: [30, 30]          # FCN1/FCN2 filters; the last layer has q_dim x heads
+kernel: 3
+stride: 2
+query_hidden: [300, 100, 60]  # Active query MLP, then q_dim x heads
+modal_hidden: 30
+shared_hidden: 20
+shared_input: previous        # eq. 5 as printed: h_modal^{t-1}
+single_hidden: 50             # the single predictor's LSTM (not in the paper)
 alpha_feat: 0.001
 alpha_coord: 0.0001
 alpha_joint: 0.9

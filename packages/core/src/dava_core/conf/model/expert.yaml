@@ -1,0 +1,5 @@
+# The scripted expert (dava_core.expert_policy.ExpertPolicy): privileged, plans from the
+# simulator state. A cell that only evaluates (no training, no dataset): the reference column.
+name: expert
+query: null
+predictor: null
