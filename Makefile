@@ -32,13 +32,16 @@ DATA := data/tooluse.h5
 # Table I: collect (kept when up to date), the sweep (six models + the expert, one seed; cells
 # with a FINISHED run are skipped, killed ones resumed: re-run `make table` after an
 # interruption), then the report, which is written even when a job failed (failed runs are
-# listed as excluded); the sweep's exit status is kept. TABLE_PRESET=smoke for a 2-minute run.
+# listed as excluded); the sweep's exit status is kept. `make table TABLE_PRESET=smoke`: the
+# whole chain on a tiny dataset in about a minute (numbers meaningless).
 TABLE_PRESET ?= quick
 TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
+COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --image-size 32
+TABLE_COLLECT = $(or $(COLLECT_$(TABLE_PRESET)),--out "$$home/$(DATA)")
 
 table: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
-	$(BIN)/dava-collect --out "$$home/$(DATA)" --skip-existing --quiet || exit $$?; \
+	$(BIN)/dava-collect $(TABLE_COLLECT) --skip-existing --quiet || exit $$?; \
 	$(BIN)/dava-train --multirun --config-dir sweeps --config-name table1 \
 	  experiment=$(TABLE_PRESET) seed=0; status=$$?; \
 	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \

@@ -180,7 +180,8 @@ def test_killed_run_resumes_into_the_same_run(tmp_path: Path) -> None:
     _collect_smoke(tmp_path)
     epochs = 8
     args = ["experiment=smoke", "model=passive_single", f"trainer.max_epochs={epochs}",
-            "eval.motions=[picking]", "eval.trials_per_motion=1", "eval.horizon_margin=0.2"]
+            "eval.motions=[picking]", "eval.trials_per_motion=1", "eval.horizon_margin=0.2",
+            "eval.record_videos=1"]
     proc = subprocess.Popen([str(BIN / "dava-train"), *args], env=_env(tmp_path), cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
@@ -212,6 +213,8 @@ def test_killed_run_resumes_into_the_same_run(tmp_path: Path) -> None:
     assert f"resuming run {killed.info.run_id}" in resumed.stderr
     (run,) = client.search_runs([exp])
     assert run.info.run_id == killed.info.run_id and run.info.status == "FINISHED"
+    assert _artifacts(client, run.info.run_id) == EXPECTED_ARTIFACTS | {
+        "eval/videos/picking_trial000.mp4"}
     steps = sorted({m.step for m in client.get_metric_history(run.info.run_id, "train/loss")})
     assert steps == list(range(epochs))
     import torch

@@ -1,11 +1,12 @@
 # @package _global_
 # `make table` on a 2-core CPU: all six models + the expert, one seed, target under 60 minutes.
 # The epoch count is a time budget, not convergence (the paper trains 15000 epochs). Measured
-# CPU seconds per epoch (1 torch thread, the full 36-episode dataset, batch 5): active_layered
-# 8.6, vanilla_fcn 8.1, fcn_attention 17.3, active_single 10.5, passive_layered 5.7,
-# passive_single 5.9 -> 56 s for one epoch of all six; two parallel jobs (table1 sweep) pack
-# that into ~31 s of wall time per epoch, so 100 epochs ~ 52 min of training, plus ~1 min of
-# rollouts per model (90 trials) and the collection.
+# seconds per epoch (full 36-episode dataset, batch 5, 1 torch thread, two jobs side by side on
+# the 2-core box): fcn_attention 14.3, active_single ~9, vanilla_fcn 7.2, active_layered 6.8,
+# passive_single ~5, passive_layered ~4.9 -> the table1 sweep's two joblib workers finish one
+# epoch of all six in ~26 s of wall time (~31 s when the box is busy). 100 epochs ~ 45-52 min of
+# training, plus ~1 min per model of startup and rollouts (90 trials, 3 videos), the expert
+# (~45 s) and the collection (~40 s): ~50-58 min for `make table`.
 preset: quick
 data:
   name: tooluse
