@@ -4,7 +4,7 @@
 #   dava-tune active_layered --storage postgresql://u@host/optuna   # on each of several machines
 #   dava-tune active_layered --report-only                    # reports/al-quick/ from the storage
 study: al-quick               # Optuna study; also the MLflow parent run tune-<study>, reports/<study>/
-storage: null                 # null: sqlite:///<repo>/optuna/optuna.db (or --storage URL)
+storage: null                 # null: sqlite:///<repo>/optuna/<study>.db (or --storage URL)
 n_trials: 30                  # TOTAL finished (COMPLETE + PRUNED) trials of the study; failures don't count
 direction: minimize
 objective: val/loss_joint     # a logged metric after the last validation, or success/rate (a rollout)

@@ -14,7 +14,7 @@ STUDY = "smoke"
 
 
 def _study(home: Path, name: str = STUDY) -> optuna.Study:
-    return optuna.load_study(study_name=name, storage=tune.default_storage(home))
+    return optuna.load_study(study_name=name, storage=tune.default_storage(name, home))
 
 
 def _client() -> tr.MlflowClient:
@@ -96,9 +96,10 @@ def test_interrupted_study_resumes_to_exactly_three_complete(
     assert killed.data.tags[tune.TAG_STATE] == "FAIL"
     assert killed.data.tags[tune.TAG_INTERRUPTED] == "true"
 
-    # Re-run: the interrupted trial does not count; the study ends at three complete trials.
+    # Re-run (spelt as in the README): the interrupted trial does not count; the study ends
+    # at three complete trials.
     monkeypatch.setattr(tune, "fit_config", real_fit)
-    assert tune.run(["smoke"]) == 0
+    assert tune.run(["--config-name", "tune_smoke"]) == 0
     study = _study(home)
     assert _states(study) == ["COMPLETE", "FAIL", "COMPLETE", "COMPLETE"]
     parent2, trials2 = _runs(client)
@@ -168,7 +169,8 @@ def test_bad_input_is_one_error_before_any_trial(home: Path, tmp_path: Path,
     unknown = tmp_path / "tune_typo.yaml"
     unknown.write_text("n_trial: 3\nparams:\n  trainer.lr: {type: float, low: 0.1, high: 1}\n")
     assert "unknown key(s) ['n_trial']" in _error([str(unknown)], capsys)
-    assert not (home / "optuna").exists() or not _trials_in(home)
+    assert not (home / "optuna").exists()  # no storage was even opened
+    assert "give the tune file once" in _error(["smoke", "--config-name", "tune_smoke"], capsys)
 
     # Resuming a study with a changed search space is refused too.
     assert tune.run(["smoke", "--n-trials", "1"]) == 0
@@ -177,12 +179,6 @@ def test_bad_input_is_one_error_before_any_trial(home: Path, tmp_path: Path,
     changed.write_text((tune.tune_path("smoke")).read_text().replace("high: 4", "high: 5"))
     assert "different search space" in _error([str(changed), "--study", STUDY], capsys)
     assert len(_study(home).trials) == 1
-
-
-def _trials_in(home: Path) -> int:
-    storage = tune.default_storage(home)
-    return sum(len(optuna.load_study(study_name=s.study_name, storage=storage).trials)
-               for s in optuna.get_all_study_summaries(storage))
 
 
 def test_overrides_and_choices() -> None:
@@ -205,3 +201,38 @@ def test_every_tune_file_parses() -> None:
     for f in files:
         spec = tune.load_spec(str(f))
         assert spec.params and spec.n_trials >= 1
+
+
+def test_rollout_objective_is_maximised_with_negated_loss_for_pruning(home: Path,
+                                                                      tmp_path: Path) -> None:
+    spec = tmp_path / "tune_roll.yaml"
+    spec.write_text("""
+study: roll
+n_trials: 1
+direction: maximize
+objective: success/rate
+sampler: {name: RandomSampler, seed: 0}
+overrides: [experiment=smoke, torch_threads=1, "eval.motions=[picking]", eval.trials_per_motion=1]
+params:
+  trainer.lr: {type: float, low: 1.0e-4, high: 1.0e-2, log: true}
+""")
+    assert tune.run([str(spec)]) == 0
+    (trial,) = _study(home, "roll").trials
+    assert trial.state.name == "COMPLETE" and 0.0 <= trial.value <= 1.0
+    assert all(v < 0 for v in trial.intermediate_values.values())  # -val/loss_joint
+    _, (run,) = _runs(_client(), "roll")
+    assert run.data.metrics["success/picking/trials"] == 1
+    assert run.data.metrics["objective"] == pytest.approx(trial.value)
+
+
+def test_failing_trials_stop_the_process_and_do_not_count(
+        home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(*args: object, **kwargs: object) -> object:
+        raise RuntimeError("diverged")
+
+    monkeypatch.setattr(tune, "fit_config", broken)
+    assert tune.run(["smoke"]) == 1  # max_consecutive_failures (3) in a row
+    assert _states(_study(home)) == ["FAIL"] * 3
+    _, trials = _runs(_client())
+    assert [r.info.status for r in trials] == ["FAILED"] * 3
+    assert all("diverged" in r.data.tags[tr.TAG_ERROR] for r in trials)

@@ -28,7 +28,7 @@ def test_two_workers_share_one_sqlite_study(home: Path) -> None:
     for p, (_, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-3000:]
 
-    study = optuna.load_study(study_name="smoke", storage=tune.default_storage(home))
+    study = optuna.load_study(study_name="smoke", storage=tune.default_storage("smoke", home))
     trials = study.get_trials()
     assert sorted(t.number for t in trials) == list(range(TOTAL))  # none lost or extra
     assert all(t.state.name == "COMPLETE" for t in trials)

@@ -57,7 +57,7 @@ and ``param_importances.png`` (fANOVA; needs two COMPLETE trials that differ in 
 otherwise the summary says why it is missing).
 
 Storage: ``storage`` in the tune file or ``--storage``; default
-``sqlite:///<repo>/optuna/optuna.db`` (``$DAVA_HOME`` moves the repository root). A bad tune
+``sqlite:///<repo>/optuna/<study>.db`` (``$DAVA_HOME`` moves the repository root). A bad tune
 file, an unknown parameter key, a search-space corner that fails the config checks, or a
 storage that cannot be opened ends the command with one ``dava-tune: error:`` line and exit
 status 2 before any trial.
@@ -99,7 +99,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, as in the Makef
 PROG = "dava-tune"
 TUNE_PREFIX = "tune_"
 DEFAULT_EXPERIMENT = "dava-tune"
-DEFAULT_DB = Path("optuna") / "optuna.db"
+STORAGE_DIR = "optuna"  # default storage: sqlite:///<repo>/optuna/<study>.db
 FINISHED: tuple[TrialState, ...] = (TrialState.COMPLETE, TrialState.PRUNED)
 SUCCESS_RATE = "success/rate"  # the mean over eval.motions of success/<motion>/rate
 JOINT_DIM = 8
@@ -478,8 +478,9 @@ def _validate(cfg: Any, what: str, check_dataset: bool = True) -> None:
 # --- storage ----------------------------------------------------------------------------------
 
 
-def default_storage(root: Path | None = None) -> str:
-    return f"sqlite:///{(root or tr.repo_root()) / DEFAULT_DB}"
+def default_storage(study: str, root: Path | None = None) -> str:
+    """``sqlite:///<repo>/optuna/<study>.db``."""
+    return f"sqlite:///{(root or tr.repo_root()) / STORAGE_DIR / f'{study}.db'}"
 
 
 def safe_url(url: str) -> str:
@@ -712,7 +713,7 @@ class Tuner:
             check_spec(spec, "--n-trials")
         self.extra = list(extra_overrides)
         self.root = tr.repo_root()
-        self.url = storage or spec.storage or default_storage(self.root)
+        self.url = storage or spec.storage or default_storage(spec.study, self.root)
         self.out_root = self.root / "outputs" / "tune" / spec.study
         self.base = preflight(spec, self.extra, self.out_root / "preflight")
         self.reports_dir = Path(self.base.paths.reports_dir) / spec.study
@@ -820,7 +821,9 @@ class Tuner:
             if spec.rollout_objective:
                 ckpt = out / "final.ckpt"  # the weights after the last epoch
                 trainer.save_checkpoint(ckpt)
-                metrics.update(rollout_objective(cfg, ckpt, spec.objective, out / "eval"))
+                success = rollout_objective(cfg, ckpt, spec.objective, out / "eval")
+                tr.log_metrics(self.client, run_id, success, step=cb.epochs)
+                metrics.update(success)
             if spec.objective not in metrics:
                 raise TuneError(f"objective {spec.objective!r} was not logged; logged: "
                                 f"{', '.join(sorted(metrics))}")
@@ -1064,11 +1067,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         prog=PROG, description="Hyperparameter search with Optuna over the Hydra config "
         "(search space and budget in sweeps/tune_<name>.yaml). Re-run the same command to "
         "resume; run it on several machines with one --storage URL to work in parallel.")
-    p.add_argument("tune", help="tune file: a name (smoke -> sweeps/tune_smoke.yaml) or a path")
+    p.add_argument("tune", nargs="?", help="tune file: a name (smoke or tune_smoke -> "
+                   "sweeps/tune_smoke.yaml) or a path")
+    p.add_argument("--config-name", help="the tune file's name, as for Hydra apps "
+                   "(tune_active_layered); instead of the positional argument")
     p.add_argument("overrides", nargs="*", help="Hydra overrides for every trial "
                    "(after the tune file's, before the tuned values), e.g. torch_threads=1")
     p.add_argument("--storage", help="Optuna storage URL (default: the tune file's, else "
-                   "sqlite:///<repo>/optuna/optuna.db)")
+                   "sqlite:///<repo>/optuna/<study>.db)")
     p.add_argument("--study", help="study name (default: the tune file's study)")
     p.add_argument("--n-trials", type=int, help="the study's total of finished trials "
                    "(default: the tune file's n_trials)")
@@ -1077,18 +1083,21 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--timeout", type=float, help="start no new trial after this many seconds")
     p.add_argument("--report-only", action="store_true",
                    help="only rewrite reports/<study>/ from the storage")
-    return p.parse_args(argv)
+    return p.parse_intermixed_args(argv)  # overrides may follow the options
 
 
 def run(argv: Sequence[str] | None = None) -> int:
     """``dava-tune``; returns the exit status (raises :class:`TuneError` on bad input)."""
     args = parse_args(argv)
-    spec = load_spec(args.tune)
+    if bool(args.tune) == bool(args.config_name):
+        raise TuneError("give the tune file once: `dava-tune NAME|PATH` or "
+                        "`dava-tune --config-name tune_NAME`")
+    spec = load_spec(args.tune or args.config_name)
     if args.study:
         spec.study = args.study
         check_spec(spec, "--study")
     if args.report_only:
-        url = args.storage or spec.storage or default_storage()
+        url = args.storage or spec.storage or default_storage(spec.study)
         storage = open_storage(url, None)
         try:
             study = optuna.load_study(study_name=spec.study, storage=storage)
