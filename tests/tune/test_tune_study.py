@@ -195,12 +195,14 @@ def test_overrides_and_choices() -> None:
         tune.make_pruner({"name": "NoSuchPruner"})
 
 
-def test_every_tune_file_parses() -> None:
+def test_every_tune_file_parses_and_its_space_composes(tmp_path: Path) -> None:
     files = sorted(Path(tune.tune_path("smoke")).parent.glob("tune_*.yaml"))
     assert {f.stem for f in files} >= {"tune_smoke", "tune_active_layered"}
     for f in files:
         spec = tune.load_spec(str(f))
         assert spec.params and spec.n_trials >= 1
+        base = tune.preflight(spec, [], tmp_path, check_dataset=False)  # every bound/choice
+        assert base.model.name != "expert"
 
 
 def test_rollout_objective_is_maximised_with_negated_loss_for_pruning(home: Path,

@@ -439,9 +439,11 @@ def compose(overrides: Sequence[str], output_dir: Path) -> Any:
     return plain
 
 
-def preflight(spec: TuneSpec, extra: Sequence[str], out: Path) -> Any:
+def preflight(spec: TuneSpec, extra: Sequence[str], out: Path, check_dataset: bool = True
+              ) -> Any:
     """Before any trial: every tuned key exists and every bound / choice gives a valid config
-    (:func:`dava_core.config.validate`, dataset included). Returns the base config."""
+    (:func:`dava_core.config.validate`, the dataset too unless ``check_dataset`` is false).
+    Returns the base config."""
     base_overrides = merge_overrides(spec.overrides, extra)
     base = compose(base_overrides, out)
     what = f"the base config ({spec.path.name} overrides + command line)"
@@ -457,7 +459,8 @@ def preflight(spec: TuneSpec, extra: Sequence[str], out: Path) -> Any:
                                 "the composed config (e.g. trainer.lr, model.heads, "
                                 "data.batch_size) or a config group (model)") from None
             _validate(cfg, f"params.{p.key}: {o}", check_dataset=False)
-    _validate(base, what)  # the dataset last: a wrong key is named even without data
+    if check_dataset:
+        _validate(base, what)  # the dataset last: a wrong key is named even without data
     if spec.rollout_objective and spec.objective != SUCCESS_RATE:
         motion = spec.objective.split("/")[1]
         if motion not in base.eval.motions:
@@ -1098,6 +1101,9 @@ def run(argv: Sequence[str] | None = None) -> int:
         check_spec(spec, "--study")
     if args.report_only:
         url = args.storage or spec.storage or default_storage(spec.study)
+        db = tr.sqlite_path(url)
+        if db is not None and not db.is_file():
+            raise TuneError(f"no study {spec.study!r}: {db} does not exist")
         storage = open_storage(url, None)
         try:
             study = optuna.load_study(study_name=spec.study, storage=storage)
