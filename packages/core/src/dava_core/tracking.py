@@ -509,3 +509,38 @@ class InitTrackingCallback(_HydraCallback):  # type: ignore[misc,valid-type]
 
     def on_multirun_start(self, config: Any, **kwargs: Any) -> None:
         self._init(config)
+
+
+def client_logger(client: Any, run_id: str) -> Any:
+    """A Lightning logger writing per-epoch metrics (step = epoch) into ``run_id`` through the
+    retrying client.
+
+    Not Lightning's MLFlowLogger: its ``finalize`` marks the run FINISHED when ``fit`` ends,
+    before the rollout evaluation (a job killed during evaluation would then be skipped on re-run
+    as done), and its client does not retry on sqlite locks.
+    """
+    from lightning.pytorch.loggers import Logger
+    from lightning.pytorch.utilities import rank_zero_only
+
+    class ClientLogger(Logger):
+        @property
+        def name(self) -> str:
+            return "mlflow"
+
+        @property
+        def version(self) -> str:
+            return run_id
+
+        @rank_zero_only
+        def log_hyperparams(self, params: Any, *args: Any, **kwargs: Any) -> None:
+            pass  # the flattened resolved config is logged when the run is opened
+
+        @rank_zero_only
+        def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
+            epoch = metrics.get("epoch")
+            values = {k: float(v) for k, v in metrics.items() if k != "epoch"}
+            if values:
+                log_metrics(client, run_id, values,
+                            step=int(epoch) if epoch is not None else int(step or 0))
+
+    return ClientLogger()

@@ -73,40 +73,6 @@ def _progress(cfg: DictConfig) -> bool:
     return bool(sys.stderr.isatty() and not _multirun()) if flag is None else bool(flag)
 
 
-def _client_logger(client: Any, run_id: str) -> Any:
-    """A Lightning logger writing epoch metrics into ``run_id`` through our retrying client.
-
-    Not Lightning's MLFlowLogger: its ``finalize`` marks the run FINISHED when ``fit`` ends,
-    before the evaluation (a job killed during evaluation would then be skipped on re-run as
-    done), and its client does not retry on sqlite locks.
-    """
-    from lightning.pytorch.loggers import Logger
-    from lightning.pytorch.utilities import rank_zero_only
-
-    class ClientLogger(Logger):
-        @property
-        def name(self) -> str:
-            return "mlflow"
-
-        @property
-        def version(self) -> str:
-            return run_id
-
-        @rank_zero_only
-        def log_hyperparams(self, params: Any, *args: Any, **kwargs: Any) -> None:
-            pass  # the flattened resolved config is logged when the run is opened
-
-        @rank_zero_only
-        def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
-            epoch = metrics.get("epoch")
-            values = {k: float(v) for k, v in metrics.items() if k != "epoch"}
-            if values:
-                tr.log_metrics(client, run_id, values,
-                               step=int(epoch) if epoch is not None else int(step or 0))
-
-    return ClientLogger()
-
-
 def _final_checkpoint(path: Path, every: int) -> Any:
     """Save ``last.ckpt`` after the final epoch when it is not on the checkpoint period, so
     the evaluation always sees the last epoch (DESIGN: the primary number)."""
@@ -139,7 +105,7 @@ def _train(cfg: DictConfig, client: Any, run_id: str, train_dir: Path, resume: b
         gradient_clip_val=t.gradient_clip_val,
         checkpoint_every_n_epochs=int(t.checkpoint_every_n_epochs),
         val_every_n_epochs=int(t.val_every_n_epochs), accelerator=str(t.accelerator),
-        devices=int(t.devices), logger=_client_logger(client, run_id),
+        devices=int(t.devices), logger=tr.client_logger(client, run_id),
         callbacks=[_final_checkpoint(last, int(t.checkpoint_every_n_epochs))],
         progress_bar=_progress(cfg), trainer_kwargs=kwargs, ckpt_path=ckpt_path,
     )

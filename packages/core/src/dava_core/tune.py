@@ -627,32 +627,6 @@ def PruningCallback(trial: optuna.Trial, monitor: str, sign: float = 1.0) -> Any
     return _pruning_callback_cls()(trial, monitor, sign)
 
 
-def _client_logger(client: Any, run_id: str) -> Any:
-    """Lightning logger -> per-epoch metrics into ``run_id`` through the retrying client."""
-    from lightning.pytorch.loggers import Logger
-
-    class ClientLogger(Logger):
-        @property
-        def name(self) -> str:
-            return "mlflow"
-
-        @property
-        def version(self) -> str:
-            return run_id
-
-        def log_hyperparams(self, params: Any, *args: Any, **kwargs: Any) -> None:
-            pass  # the config is logged as params when the run is created
-
-        def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
-            epoch = metrics.get("epoch")
-            values = {k: float(v) for k, v in metrics.items() if k != "epoch"}
-            if values:
-                tr.log_metrics(client, run_id, values,
-                               step=int(epoch) if epoch is not None else int(step or 0))
-
-    return ClientLogger()
-
-
 def fit_config(cfg: Any, out_dir: Path, callbacks: Sequence[Any], logger: Any) -> Any:
     """Fit the composed config (the ``dava-train`` arguments); returns the Lightning trainer."""
     from dava_core.train import fit_model
@@ -818,7 +792,7 @@ class Tuner:
         cb = PruningCallback(trial, spec.pruning_metric, spec.prune_sign)
         t0 = time.perf_counter()
         try:
-            trainer = fit_config(cfg, out, [cb], _client_logger(self.client, run_id))
+            trainer = fit_config(cfg, out, [cb], tr.client_logger(self.client, run_id))
             trial.set_user_attr(ATTR_EPOCHS, cb.epochs)
             metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
             if spec.rollout_objective:
