@@ -38,10 +38,12 @@ TABLE_PRESET ?= quick
 TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
 COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --image-size 32
 TABLE_COLLECT = $(or $(COLLECT_$(TABLE_PRESET)),--out "$$home/$(DATA)")
+TABLE_DATA = $(if $(COLLECT_$(TABLE_PRESET)),"$$home/data/$(TABLE_PRESET).h5","$$home/$(DATA)")
 
 table: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
 	$(BIN)/dava-collect $(TABLE_COLLECT) --skip-existing --quiet || exit $$?; \
+	$(BIN)/dava-view $(TABLE_DATA) --sheet "$$home/reports/dataset/contact_sheet_$(TABLE_PRESET).png" || exit $$?; \
 	$(BIN)/dava-train --multirun --config-dir sweeps --config-name table1 \
 	  experiment=$(TABLE_PRESET) seed=0; status=$$?; \
 	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \
