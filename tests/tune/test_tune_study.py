@@ -77,7 +77,7 @@ def test_interrupted_study_resumes_to_exactly_three_complete(
         home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # First run: one trial, then Ctrl-C in the middle of the second trial's training.
     calls = {"n": 0}
-    real_fit = tune.fit_config
+    real_fit = tune.fit_from_config
 
     def fit_then_interrupt(*args: object, **kwargs: object) -> object:
         calls["n"] += 1
@@ -85,7 +85,7 @@ def test_interrupted_study_resumes_to_exactly_three_complete(
             raise KeyboardInterrupt
         return real_fit(*args, **kwargs)
 
-    monkeypatch.setattr(tune, "fit_config", fit_then_interrupt)
+    monkeypatch.setattr(tune, "fit_from_config", fit_then_interrupt)
     assert tune.run(["smoke"]) == 130
     assert _states(_study(home)) == ["COMPLETE", "FAIL"]
     client = _client()
@@ -98,7 +98,7 @@ def test_interrupted_study_resumes_to_exactly_three_complete(
 
     # Re-run (spelt as in the README): the interrupted trial does not count; the study ends
     # at three complete trials.
-    monkeypatch.setattr(tune, "fit_config", real_fit)
+    monkeypatch.setattr(tune, "fit_from_config", real_fit)
     assert tune.run(["--config-name", "tune_smoke"]) == 0
     study = _study(home)
     assert _states(study) == ["COMPLETE", "FAIL", "COMPLETE", "COMPLETE"]
@@ -232,7 +232,7 @@ def test_failing_trials_stop_the_process_and_do_not_count(
     def broken(*args: object, **kwargs: object) -> object:
         raise RuntimeError("diverged")
 
-    monkeypatch.setattr(tune, "fit_config", broken)
+    monkeypatch.setattr(tune, "fit_from_config", broken)
     assert tune.run(["smoke"]) == 1  # max_consecutive_failures (3) in a row
     assert _states(_study(home)) == ["FAIL"] * 3
     _, trials = _runs(_client())

@@ -39,13 +39,13 @@ from omegaconf import DictConfig, OmegaConf
 
 from dava_core import config as dc
 from dava_core import tracking as tr
+from dava_core.pipeline import evaluate_from_config, fit_from_config, policy_from_config
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, as in the Makefile
 
 PROG = "dava-train"
 TAG_TRAIN_DIR = "dava.train_dir"  # the run's training folder (checkpoints/) for resuming
 CHECKPOINT_NAME = "last.ckpt"
-JOINT_DIM = 8
 
 
 def _multirun() -> bool:
@@ -88,65 +88,20 @@ def _final_checkpoint(path: Path, every: int) -> Any:
 
 
 def _train(cfg: DictConfig, client: Any, run_id: str, train_dir: Path, resume: bool) -> Path:
-    from dava_core.train import fit_model
-
     ckpt_dir = train_dir / "checkpoints"
     last = ckpt_dir / CHECKPOINT_NAME
     ckpt_path = last if resume and last.is_file() else None
     if ckpt_path is not None:
         print(f"{PROG}: resuming run {run_id} from {ckpt_path}", file=sys.stderr)
-    model, loss = dc.module_kwargs(cfg.model)
-    t = cfg.trainer
-    kwargs: dict[str, Any] = {"deterministic": bool(t.deterministic),
-                              "precision": str(t.precision)}
-    ckpt, _ = fit_model(
-        cfg.model.name, cfg.data.path, train_dir, int(t.max_epochs), int(cfg.seed),
-        model=model, loss=loss, lr=float(t.lr), batch_size=int(cfg.data.batch_size),
-        gradient_clip_val=t.gradient_clip_val,
-        checkpoint_every_n_epochs=int(t.checkpoint_every_n_epochs),
-        val_every_n_epochs=int(t.val_every_n_epochs), accelerator=str(t.accelerator),
-        devices=int(t.devices), logger=tr.client_logger(client, run_id),
-        callbacks=[_final_checkpoint(last, int(t.checkpoint_every_n_epochs))],
-        progress_bar=_progress(cfg), trainer_kwargs=kwargs, ckpt_path=ckpt_path,
+    ckpt, _ = fit_from_config(
+        cfg, train_dir, logger=tr.client_logger(client, run_id),
+        callbacks=[_final_checkpoint(last, int(cfg.trainer.checkpoint_every_n_epochs))],
+        progress_bar=_progress(cfg), ckpt_path=ckpt_path,
     )
     ckpt = ckpt if str(ckpt) not in ("", ".") and ckpt.is_file() else last
     if not ckpt.is_file():
         raise FileNotFoundError(f"training ended without {last}")
     return ckpt
-
-
-def _policy(cfg: DictConfig, ckpt: Path | None) -> tuple[Any, tuple[int, int]]:
-    if ckpt is None:
-        from dava_core.expert_policy import ExpertPolicy
-
-        return ExpertPolicy(), (int(cfg.data.image_height), int(cfg.data.image_width))
-    import torch
-
-    from dava_core.policy import load_policy
-
-    device = "cuda" if cfg.trainer.accelerator in ("auto", "gpu", "cuda") and \
-        torch.cuda.is_available() else "cpu"
-    policy = load_policy(ckpt, device=device, joint_dim=JOINT_DIM)
-    size = policy.module.hparams.get("image_size") or (cfg.data.image_height,
-                                                       cfg.data.image_width)
-    return policy, (int(size[0]), int(size[1]))
-
-
-def _evaluate(cfg: DictConfig, policy: Any, image_size: tuple[int, int], out: Path) -> Any:
-    from dava_core.rollout import default_horizon, run_protocol
-
-    e = cfg.eval
-    motions = list(e.motions)
-    layouts = None
-    if e.layouts is not None:
-        from dava_core.evaluate_cli import parse_layout_specs
-
-        layouts = parse_layout_specs([str(e.layouts)], motions)
-    horizons = {m: default_horizon(m, float(e.horizon_margin)) for m in motions}
-    return run_protocol(policy, int(e.seed), n_trials=int(e.trials_per_motion), motions=motions,
-                        layouts=layouts, horizons=horizons, batch_size=int(e.batch_size),
-                        out_dir=out, videos_per_motion=int(e.record_videos),
-                        progress=_progress(cfg), image_size=image_size)
 
 
 def run(cfg: DictConfig) -> dict[str, float] | None:
@@ -192,8 +147,10 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
         ckpt = None if is_expert else _train(cfg, client, cell.run_id, train_dir,
                                              resume=cell.action == "resume")
         t_fit = time.perf_counter() - t0
-        policy, image_size = _policy(cfg, ckpt)
-        result = _evaluate(cfg, policy, image_size, out / "eval")
+        policy, image_size = policy_from_config(cfg, ckpt)
+        result = evaluate_from_config(cfg, policy, image_size, out / "eval",
+                                      videos=int(cfg.eval.record_videos),
+                                      progress=_progress(cfg))
         metrics = tr.success_metrics(result.counts())
         tr.log_metrics(client, cell.run_id, {**metrics, "time/fit_s": t_fit,
                                              "time/eval_s": result.wall_s})

@@ -88,6 +88,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from dava_core import config as dc
 from dava_core import tracking as tr
+from dava_core.pipeline import evaluate_from_config, fit_from_config, policy_from_config
 
 try:
     import fcntl
@@ -102,7 +103,6 @@ DEFAULT_EXPERIMENT = "dava-tune"
 STORAGE_DIR = "optuna"  # default storage: sqlite:///<repo>/optuna/<study>.db
 FINISHED: tuple[TrialState, ...] = (TrialState.COMPLETE, TrialState.PRUNED)
 SUCCESS_RATE = "success/rate"  # the mean over eval.motions of success/<motion>/rate
-JOINT_DIM = 8
 
 TAG_PARENT = "mlflow.parentRunId"
 TAG_STUDY = "optuna.study"
@@ -627,51 +627,13 @@ def PruningCallback(trial: optuna.Trial, monitor: str, sign: float = 1.0) -> Any
     return _pruning_callback_cls()(trial, monitor, sign)
 
 
-def fit_config(cfg: Any, out_dir: Path, callbacks: Sequence[Any], logger: Any) -> Any:
-    """Fit the composed config (the ``dava-train`` arguments); returns the Lightning trainer."""
-    from dava_core.train import fit_model
-
-    model, loss = dc.module_kwargs(cfg.model)
-    t = cfg.trainer
-    _, trainer = fit_model(
-        cfg.model.name, cfg.data.path, out_dir, int(t.max_epochs), int(cfg.seed),
-        model=model, loss=loss, lr=float(t.lr), batch_size=int(cfg.data.batch_size),
-        gradient_clip_val=t.gradient_clip_val,
-        checkpoint_every_n_epochs=int(t.checkpoint_every_n_epochs),
-        val_every_n_epochs=int(t.val_every_n_epochs), accelerator=str(t.accelerator),
-        devices=int(t.devices), logger=logger, callbacks=list(callbacks), progress_bar=False,
-        trainer_kwargs={"deterministic": bool(t.deterministic), "precision": str(t.precision)},
-    )
-    return trainer
-
-
 def rollout_objective(cfg: Any, ckpt: Path, metric: str, out_dir: Path) -> dict[str, float]:
     """The composed ``eval.*`` protocol on ``ckpt``; returns the success metrics plus
     ``success/rate`` (mean over motions)."""
-    import torch
-
-    from dava_core.policy import load_policy
-    from dava_core.rollout import default_horizon, run_protocol
-
-    e = cfg.eval
-    device = "cuda" if str(cfg.trainer.accelerator) in ("auto", "gpu", "cuda") and \
-        torch.cuda.is_available() else "cpu"
-    policy = load_policy(ckpt, device=device, joint_dim=JOINT_DIM)
-    motions = list(e.motions)
-    layouts = None
-    if e.layouts is not None:
-        from dava_core.evaluate_cli import parse_layout_specs
-
-        layouts = parse_layout_specs([str(e.layouts)], motions)
-    result = run_protocol(policy, int(e.seed), n_trials=int(e.trials_per_motion),
-                          motions=motions, layouts=layouts,
-                          horizons={m: default_horizon(m, float(e.horizon_margin))
-                                    for m in motions},
-                          batch_size=int(e.batch_size), out_dir=out_dir, videos_per_motion=0,
-                          progress=False,
-                          image_size=(int(cfg.data.image_height), int(cfg.data.image_width)))
+    policy, image_size = policy_from_config(cfg, ckpt)
+    result = evaluate_from_config(cfg, policy, image_size, out_dir, videos=0)
     metrics = tr.success_metrics(result.counts())
-    rates = [metrics[tr.success_metric(m, "rate")] for m in motions]
+    rates = [metrics[tr.success_metric(m, "rate")] for m in cfg.eval.motions]
     metrics[SUCCESS_RATE] = float(sum(rates) / len(rates))
     return metrics
 
@@ -792,7 +754,8 @@ class Tuner:
         cb = PruningCallback(trial, spec.pruning_metric, spec.prune_sign)
         t0 = time.perf_counter()
         try:
-            trainer = fit_config(cfg, out, [cb], tr.client_logger(self.client, run_id))
+            _, trainer = fit_from_config(cfg, out, callbacks=[cb],
+                                         logger=tr.client_logger(self.client, run_id))
             trial.set_user_attr(ATTR_EPOCHS, cb.epochs)
             metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
             if spec.rollout_objective:
