@@ -73,7 +73,7 @@ def test_bad_config_is_refused_before_work(tmp_path: Path, field: str, value, ma
 
 
 def test_cli_errors_cleanly_and_skips_up_to_date(two_same_seed: tuple[Path, Path], capsys,
-                                                 tmp_path: Path) -> None:
+                                                 tmp_path: Path, monkeypatch) -> None:
     assert main(["--motions", "juggling", "--out", str(tmp_path / "x.h5")]) == 2
     assert "unknown motion" in capsys.readouterr().err
     a = two_same_seed[0]
@@ -83,6 +83,9 @@ def test_cli_errors_cleanly_and_skips_up_to_date(two_same_seed: tuple[Path, Path
     assert main(argv) == 0
     assert a.stat().st_mtime_ns == before
     assert "kept up-to-date" in capsys.readouterr().out
+    # a dataset made by other simulator code is stale even with the same config
+    monkeypatch.setattr(collect_mod, "sim_source_hash", lambda: "0" * 16)
+    assert not collect_mod.is_up_to_date(small(a))
 
 
 def test_viewer_sheet_and_video(two_same_seed: tuple[Path, Path], tmp_path: Path) -> None:

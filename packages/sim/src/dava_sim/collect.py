@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -29,6 +30,9 @@ from .env import CONTROL_DT, PHYSICS_DT, PRIVILEGED_KEYS, ToolUseEnv
 from .expert import PHASES, run_episode
 from .layouts import MOTIONS, Layout, sample_test_layouts, training_layouts
 
+# The modules whose code determines a dataset's content.
+_SIM_SOURCES = ("scene.py", "env.py", "expert.py", "ik.py", "layouts.py", "camera.py",
+                "success.py", "collect.py")
 # Validation layouts are drawn from seeds far from the evaluator's so they never coincide.
 VAL_SEED_OFFSET = 900_000
 
@@ -105,14 +109,25 @@ def _config_attr(cfg: CollectConfig) -> dict[str, object]:
             for k, v in dataclasses.asdict(cfg).items() if k != "out"}
 
 
+def sim_source_hash() -> str:
+    """SHA-256 (16 hex) of the simulator's source: a changed scene, expert or layout set makes
+    an existing dataset stale even when the config is the same."""
+    h = hashlib.sha256()
+    for name in _SIM_SOURCES:
+        h.update((Path(__file__).parent / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def is_up_to_date(cfg: CollectConfig) -> bool:
-    """True when ``cfg.out`` is a readable dataset of this schema made from the same config."""
+    """True when ``cfg.out`` is a readable dataset of this schema made from the same config,
+    MuJoCo version and simulator source."""
     try:
         attrs = read_attrs(cfg.out)
     except DatasetError:
         return False
-    return attrs.get("config") == _config_attr(cfg) and attrs.get("mujoco_version") == \
-        mujoco.__version__
+    return (attrs.get("config") == _config_attr(cfg)
+            and attrs.get("mujoco_version") == mujoco.__version__
+            and attrs.get("sim_source_hash") == sim_source_hash())
 
 
 def collect(cfg: CollectConfig, progress: bool = True, skip_existing: bool = False) -> Path:
@@ -128,6 +143,7 @@ def collect(cfg: CollectConfig, progress: bool = True, skip_existing: bool = Fal
     env = ToolUseEnv(first, image_size=(cfg.image_size, cfg.image_size))
     attrs = {
         "mujoco_version": mujoco.__version__,
+        "sim_source_hash": sim_source_hash(),
         "control_hz": round(1.0 / CONTROL_DT),
         "physics_dt": PHYSICS_DT,
         "image_height": cfg.image_size,
