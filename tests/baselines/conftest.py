@@ -55,17 +55,3 @@ def write_discs(directory: Path, lengths=(10, 8), val_lengths=(9,), size: int = 
 def disc_writer() -> Callable[..., Path]:
     """``disc_writer(directory, lengths=(10, 8), val_lengths=(9,), size=16) -> path``."""
     return write_discs
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    """The models are tiny here: one intra-op thread is as fast and does not fight the other
-    jobs sharing the machine's cores (OpenMP spin-waits collapse under oversubscription).
-    Module scope: autouse fixtures come first within a scope, so the module-scoped training
-    fixtures run under it too."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)

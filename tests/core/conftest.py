@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from dava_sim.dataset import Episode, write_dataset
 
 PHASES = ["neutral", "reach", "grasp"]
@@ -60,13 +59,3 @@ def make_dataset(tmp_path: Path) -> Callable[..., Path]:
 def synth_writer() -> Callable[..., Path]:
     """``write_synth`` for fixtures of wider scope (give it a tmp_path_factory directory)."""
     return write_synth
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny tensors: extra intra-op threads only add contention on the shared 2 cores
-    (measured 16x slower per iteration with 2 threads under load)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)

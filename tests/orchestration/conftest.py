@@ -8,25 +8,15 @@ from pathlib import Path
 import pytest
 
 
-@pytest.fixture(scope="session")
-def _migrated_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One sqlite file with MLflow's tables created (migrations take ~2 s per fresh file)."""
-    from dava_core.tracking import connect
-
-    db = tmp_path_factory.mktemp("template") / "mlflow.db"
-    connect(f"sqlite:///{db}")
-    return db
-
-
 @pytest.fixture
-def tracking_uri(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, _migrated_db: Path) -> str:
+def tracking_uri(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, migrated_mlflow_db: Path) -> str:
     """A fresh, already migrated sqlite store under tmp_path; the environment cannot
     redirect it (MLFLOW_TRACKING_URI unset, DAVA_HOME = tmp_path)."""
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     monkeypatch.setenv("DAVA_HOME", str(tmp_path))
     db = tmp_path / "mlruns" / "mlflow.db"
     db.parent.mkdir(parents=True)
-    shutil.copyfile(_migrated_db, db)
+    shutil.copyfile(migrated_mlflow_db, db)
     return f"sqlite:///{db}"
 
 

@@ -68,14 +68,3 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
     ckpt, _ = fit_model("active_layered", data, d / "run", max_epochs=1, seed=0,
                         progress_bar=False, accelerator="cpu")
     return ckpt
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny networks: extra intra-op threads only add contention on the 2 shared cores."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
