@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import imageio.v2 as iio
+import numpy as np
 import pandas as pd
 import pytest
 from dava_core.evaluate_cli import main
@@ -31,6 +32,12 @@ def test_trained_model_end_to_end(tiny_checkpoint, tmp_path, capsys) -> None:
         assert frames[-1].shape == (256, 256, 3)
     assert df.video.notna().sum() == 2
     assert "picking" in capsys.readouterr().out
+    # --record-states saved every LSTM state of the real model, per trial and step
+    with np.load(out / "states_picking.npz") as states:
+        lstm = [states[k] for k in states.files if "state/lstm" in k or k.endswith("lstm")]
+        assert lstm, f"no LSTM states recorded: {states.files}"
+        assert lstm[0].shape[:2] == (3, HORIZON) and np.isfinite(lstm[0]).all()
+        assert np.abs(np.diff(lstm[0], axis=1)).max() > 0  # the state evolves over steps
 
 
 def test_run_id_downloads_the_checkpoint(tiny_checkpoint, tmp_path) -> None:
