@@ -37,16 +37,16 @@ from dataclasses import dataclass
 
 import torch
 from dava_core.init import keras_init
+from dava_core.plain_config import PlainConfig
 from torch import Tensor, nn
 
-from dava_baselines.config import DictConfig
 from dava_baselines.conv import ConvDecoder, ConvEncoder, check_divisible
 from dava_baselines.keypoints import gaussian_heatmap, spatial_softmax
 from dava_baselines.recurrent import SequenceLSTM, State
 
 
 @dataclass(frozen=True)
-class FCNAttentionConfig(DictConfig):
+class FCNAttentionConfig(PlainConfig):
     """Layer sizes. Defaults: eipl's SARNN (16/32 filters, temperature 1e-4, heatmap width 0.1)
     with N = 4 keypoints (the proposed model's 4 heads) and a 160-unit LSTM, sized to 135,227
     parameters for 8 joints, more than the proposed active_layered model (120,656).

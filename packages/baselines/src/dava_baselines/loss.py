@@ -18,13 +18,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from dava_core.loss import masked_mse, next_step_mask
+from dava_core.plain_config import PlainConfig
 from torch import Tensor
-
-from dava_baselines.config import DictConfig
 
 
 @dataclass(frozen=True)
-class VanillaLossConfig(DictConfig):
+class VanillaLossConfig(PlainConfig):
     """alpha_joint as the proposed model's (0.9); alpha_image eipl's image weight (0.1)."""
 
     alpha_joint: float = 0.9
@@ -32,7 +31,7 @@ class VanillaLossConfig(DictConfig):
 
 
 @dataclass(frozen=True)
-class AttentionLossConfig(DictConfig):
+class AttentionLossConfig(PlainConfig):
     """As :class:`VanillaLossConfig` plus eipl's point-loss weight ``alpha_coord`` (0.1; eipl
     ramps it in over 1000 epochs, here it is constant)."""
 

@@ -16,9 +16,9 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 from dava_core.lightning_module import SequenceLightningModule
+from dava_core.plain_config import PlainConfig
 from torch import Tensor, nn
 
-from dava_baselines.config import DictConfig
 from dava_baselines.fcn_attention import FCNAttention, FCNAttentionConfig
 from dava_baselines.loss import AttentionLossConfig, VanillaLossConfig, next_step_losses
 from dava_baselines.vanilla_fcn import DEFAULT_IMAGE_SIZE, VanillaFCN, VanillaFCNConfig
@@ -27,8 +27,8 @@ from dava_baselines.vanilla_fcn import DEFAULT_IMAGE_SIZE, VanillaFCN, VanillaFC
 class _BaselineModule(SequenceLightningModule):
     """Completes ``model`` / ``loss`` dicts with the defaults; teacher-forced next-step loss."""
 
-    model_config_cls: ClassVar[type[DictConfig]]
-    loss_config_cls: ClassVar[type[DictConfig]]
+    model_config_cls: ClassVar[type[PlainConfig]]
+    loss_config_cls: ClassVar[type[PlainConfig]]
 
     def __init__(self, model_name: str, joint_dim: int, model: dict[str, Any] | None = None,
                  loss: dict[str, Any] | None = None, **kwargs: Any) -> None:

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import torch
 from dava_core.init import keras_init
+from dava_core.plain_config import PlainConfig
 from torch import Tensor, nn
 
-from dava_baselines.config import DictConfig
 from dava_baselines.conv import LEAKY_SLOPE, ConvDecoder, ConvEncoder, check_divisible
 from dava_baselines.recurrent import SequenceLSTM, State
 
@@ -38,7 +38,7 @@ DEFAULT_IMAGE_SIZE = (64, 64)
 
 
 @dataclass(frozen=True)
-class VanillaFCNConfig(DictConfig):
+class VanillaFCNConfig(PlainConfig):
     """Layer sizes. Defaults: eipl's CNNRNN layout (stride-2 convs, a tanh feature vector, a
     50-unit LSTM) sized to 130,905 parameters on 64x64 images and 8 joints, more than the
     proposed active_layered model (120,656).

@@ -19,32 +19,23 @@ state being zero.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
+from dava_core.plain_config import PlainConfig
+
 
 @dataclass(frozen=True)
-class LossConfig:
+class LossConfig(PlainConfig):
+    config_label = "loss config"
+
     alpha_feat: float = 0.001
     alpha_coord: float = 0.0001
     alpha_joint: float = 0.9
     stop_target_grad: bool = False
     neutral_weight: float = 0.0  # off by default; the paper gives no weight
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any] | None) -> LossConfig:
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown loss config key(s) {unknown}; valid: {sorted(known)}")
-        return cls(**d)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 def masked_mse(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:

@@ -24,8 +24,8 @@ Both return (per step, or stacked over T at dim 1) a dict::
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any, Literal
+from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import Tensor, nn
@@ -33,13 +33,16 @@ from torch import Tensor, nn
 from dava_core.attention import SpatialAttention
 from dava_core.encoder import FCN
 from dava_core.init import keras_init
+from dava_core.plain_config import PlainConfig
 from dava_core.predictor import LayeredPredictor, SinglePredictor, State
 from dava_core.query import ActiveQuery, PassiveQuery
 
 
 @dataclass(frozen=True)
-class ModelConfig:
+class ModelConfig(PlainConfig):
     """Architecture; defaults are the paper's (Section IV-C) where it gives them."""
+
+    config_label = "model config"
 
     query: Literal["active", "passive"] = "active"
     predictor: Literal["layered", "single"] = "layered"
@@ -60,22 +63,6 @@ class ModelConfig:
             raise ValueError(f"query must be 'active' or 'passive', got {self.query!r}")
         if self.predictor not in ("layered", "single"):
             raise ValueError(f"predictor must be 'layered' or 'single', got {self.predictor!r}")
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any] | None) -> ModelConfig:
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown model config key(s) {unknown}; valid: {sorted(known)}")
-        for key in ("fcn_hidden", "query_hidden"):
-            if key in d:
-                d[key] = tuple(int(v) for v in d[key])
-        return cls(**d)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain types (lists, not tuples) for hparams / YAML / ``weights_only`` checkpoints."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
 VARIANTS: dict[str, ModelConfig] = {

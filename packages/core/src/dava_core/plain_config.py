@@ -1,21 +1,24 @@
-"""Plain-dict round trip for the baselines' frozen config dataclasses.
+"""Plain-dict round trip for the models' frozen config dataclasses (core and baselines).
 
 Hyperparameters travel as plain dicts (Lightning hparams, YAML, ``weights_only`` checkpoints):
-:meth:`DictConfig.from_dict` rejects unknown keys with the valid ones listed, fills defaults
-and turns lists into tuples; :meth:`DictConfig.to_dict` gives lists back.
+:meth:`PlainConfig.from_dict` rejects unknown keys with the valid ones listed, fills defaults
+and turns lists into tuples; :meth:`PlainConfig.to_dict` gives lists back.
 """
 
 from __future__ import annotations
 
 import typing
 from dataclasses import asdict, fields
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
-C = TypeVar("C", bound="DictConfig")
+C = TypeVar("C", bound="PlainConfig")
 
 
-class DictConfig:
-    """Mixin for ``@dataclass(frozen=True)`` configs."""
+class PlainConfig:
+    """Mixin for ``@dataclass(frozen=True)`` configs. ``config_label`` names the config in
+    errors (default: the class name)."""
+
+    config_label: ClassVar[str] = ""
 
     @classmethod
     def from_dict(cls: type[C], d: dict[str, Any] | None) -> C:
@@ -23,7 +26,8 @@ class DictConfig:
         known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
         unknown = sorted(set(d) - known)
         if unknown:
-            raise ValueError(f"unknown {cls.__name__} key(s) {unknown}; valid: {sorted(known)}")
+            label = cls.config_label or cls.__name__
+            raise ValueError(f"unknown {label} key(s) {unknown}; valid: {sorted(known)}")
         hints = typing.get_type_hints(cls)
         for key, value in d.items():
             if typing.get_origin(hints[key]) is tuple and value is not None:
