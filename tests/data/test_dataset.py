@@ -27,6 +27,7 @@ def make_episode(seed: int, t: int = 6) -> Episode:
         motion="picking",
         image=r.integers(0, 256, (t, 8, 8, 3), dtype=np.uint8),
         joint=r.random((t, 8), dtype=np.float32),
+        action=r.random((t, 8), dtype=np.float32),
         phase=r.integers(0, 2, t).astype(np.int8),
         privileged={"object": r.random((t, 3)), "object_uv": r.random((t, 2))},
         layout={"object_x": 0.5},
@@ -68,10 +69,26 @@ def test_failed_write_leaves_no_file(tmp_path: Path) -> None:
 
 def test_inconsistent_episode_is_refused_before_writing(tmp_path: Path) -> None:
     bad = make_episode(0)
-    bad.joint = bad.joint[:-1]
+    bad.image = bad.image[:-1]
     with pytest.raises(DatasetError, match="steps"):
         write_dataset(tmp_path / "d.h5", ATTRS, {"train": [bad]})
     assert list(tmp_path.iterdir()) == []
+    bad = make_episode(1)
+    bad.action = bad.action[:-1]
+    with pytest.raises(DatasetError, match="action"):
+        write_dataset(tmp_path / "d.h5", ATTRS, {"train": [bad]})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_schema_1_file_is_refused_with_the_fix(tmp_path: Path) -> None:
+    """Files from before ``action`` existed (labels = observed joints) must not train."""
+    import h5py
+
+    path = write_dataset(tmp_path / "d.h5", ATTRS, {"train": [make_episode(0)]})
+    with h5py.File(path, "r+") as f:
+        f.attrs["schema_version"] = 1
+    with pytest.raises(DatasetError, match="schema version 1.*dava-collect"):
+        read_dataset(path)
 
 
 def test_missing_file_names_the_fix(tmp_path: Path) -> None:

@@ -118,7 +118,8 @@ def test_threads_are_divided_among_jobs() -> None:
 def _dataset(path: Path, size: int) -> Path:
     t = 3
     ep = Episode(motion="picking", image=np.zeros((t, size, size, 3), np.uint8),
-                 joint=np.zeros((t, 8), np.float32), phase=np.zeros(t, np.int8),
+                 joint=np.zeros((t, 8), np.float32),
+                 action=np.zeros((t, 8), np.float32), phase=np.zeros(t, np.int8),
                  privileged={}, layout={}, seed=0)
     attrs = dict(mujoco_version="3.17.0", control_hz=10, physics_dt=0.002, image_height=size,
                  image_width=size, camera={}, config={}, seed=0, phase_names=["neutral"])
@@ -136,7 +137,7 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     ("trainer.max_epochs=-5", "trainer.max_epochs must be a positive number of epochs, got -5"),
     ("trainer.lr=0", "trainer.lr must be > 0, got 0"),
     ("model.query=passive", "model 'active_layered' needs query=active predictor=layered"),
-    ("preset=huge", "unknown preset 'huge'; valid presets: smoke, quick, paper"),
+    ("preset=huge", "unknown preset 'huge'; valid presets: smoke, quick, cpu, paper"),
     ("eval.motions=[picking,pushing]", "eval.motions has unknown motion(s) ['pushing']"),
     ("data.path=/nonexistent/tooluse.h5", "dataset file /nonexistent/tooluse.h5 does not exist"),
 ])

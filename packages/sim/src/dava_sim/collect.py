@@ -44,7 +44,10 @@ class CollectConfig:
     out: Path = Path("data/tooluse.h5")
     seed: int = 0
     image_size: int = 64
-    jitter: float = 0.005  # [m] uniform noise on trained positions, so seeds differ
+    # [m] uniform noise on the trained positions: a person placing the bottle "at the same
+    # spot" varies by a few cm; 2 cm spreads the 12 episodes of a motion over 12 distinct
+    # places around the 4 nominal ones (0.5 cm: the models memorised 4 positions).
+    jitter: float = 0.02
     val_per_motion: int = 2
     motions: tuple[str, ...] = MOTIONS
     require_success: bool = True  # an expert failure aborts (no partial file is left)
@@ -53,8 +56,8 @@ class CollectConfig:
     def validate(self) -> None:
         if self.image_size < 16 or self.image_size > 512:
             raise ValueError(f"image_size={self.image_size}: use 16..512 pixels (default 64)")
-        if not 0.0 <= self.jitter <= 0.02:
-            raise ValueError(f"jitter={self.jitter}: use 0..0.02 m (default 0.005)")
+        if not 0.0 <= self.jitter <= 0.03:
+            raise ValueError(f"jitter={self.jitter}: use 0..0.03 m (default 0.02)")
         if not 0 <= self.limit <= 12:
             raise ValueError(f"limit={self.limit}: use 0 (all 12 training layouts) to 12")
         if self.val_per_motion < 0:
@@ -94,6 +97,7 @@ def _run(plan: list[tuple[str, Layout, int]], env: ToolUseEnv, cfg: CollectConfi
             motion=motion,
             image=rec["image"],
             joint=rec["joint"],
+            action=rec["action"],
             phase=rec["phase"],
             privileged={k: rec[k] for key in PRIVILEGED_KEYS for k in (key, f"{key}_uv")},
             layout=layout.to_dict(),

@@ -7,7 +7,11 @@ Layout of a file (schema version :data:`SCHEMA_VERSION`)::
                                    seed, phase_names (JSON list), joint_names (JSON list)
     /<split>/<episode>      one group per episode, split in {"train", "val"}, episode "ep_0000"...
         image               uint8   (T, H, W, 3)   RGB head-camera frames
-        joint               float32 (T, J)         7 arm angles [rad] + gripper opening [m]
+        joint               float32 (T, J)         observed: 7 arm angles [rad] + gripper
+                                                   opening [m]
+        action              float32 (T, J)         the command applied after frame t (the position
+                                                   servos' target; the last one repeats): what
+                                                   the models learn
         phase               int8    (T,)           index into phase_names
         privileged/<key>    float32 (T, 3)         world positions [m] (analysis only)
         privileged/<key>_uv float32 (T, 2)         normalised image coords (x=col, y=row) in [0, 1]
@@ -31,7 +35,9 @@ from typing import Any
 import h5py
 import numpy as np
 
-SCHEMA_VERSION = 1
+# 2: episodes carry ``action`` (the expert's commands). Version 1 files (labels = observed
+# joints, which a robot cannot execute: see docs/task.md) are refused.
+SCHEMA_VERSION = 2
 SPLITS = ("train", "val")
 PRIVILEGED_KEYS = ("gripper_tip", "tool_blade", "tool_handle", "object")
 REQUIRED_ROOT_ATTRS = (
@@ -58,7 +64,8 @@ class Episode:
 
     motion: str
     image: np.ndarray  # uint8 (T, H, W, 3)
-    joint: np.ndarray  # float32 (T, J)
+    joint: np.ndarray  # float32 (T, J) observed
+    action: np.ndarray  # float32 (T, J) command applied after frame t
     phase: np.ndarray  # int8 (T,)
     privileged: dict[str, np.ndarray]  # key -> (T, 3) world [m]; key_uv -> (T, 2) in [0, 1]
     layout: dict[str, Any]
@@ -80,6 +87,9 @@ class Episode:
             raise DatasetError(
                 f"episode {self.name!r}: joint must be (T,J), got {self.joint.shape}"
             )
+        if self.action.shape != self.joint.shape:
+            raise DatasetError(f"episode {self.name!r}: action must be (T,J) like joint "
+                               f"{self.joint.shape}, got {self.action.shape}")
         for key, arr in [("image", self.image), ("phase", self.phase)] + list(
             self.privileged.items()
         ):
@@ -161,6 +171,7 @@ def _write_episode(g: h5py.Group, ep: Episode, compression: str | None) -> None:
     g.create_dataset("image", data=ep.image, compression=compression,
                      chunks=(1, *ep.image.shape[1:]))
     g.create_dataset("joint", data=ep.joint.astype(np.float32))
+    g.create_dataset("action", data=ep.action.astype(np.float32))
     g.create_dataset("phase", data=ep.phase.astype(np.int8))
     priv = g.create_group("privileged", track_order=True)
     for key, arr in ep.privileged.items():
@@ -238,7 +249,8 @@ def _read_split(path: Path, group: h5py.Group) -> Iterator[Episode]:
     for name, g in group.items():
         where = f"dataset {path}, episode {group.name}/{name}"
         try:
-            missing = [k for k in ("image", "joint", "phase", "privileged") if k not in g]
+            missing = [k for k in ("image", "joint", "action", "phase", "privileged")
+                       if k not in g]
             if missing:
                 raise DatasetError(f"{where} lacks {missing}; re-run `dava-collect`")
             ep_attrs = {k: _decode_attr(v) for k, v in g.attrs.items()}
@@ -249,6 +261,7 @@ def _read_split(path: Path, group: h5py.Group) -> Iterator[Episode]:
                 motion=str(ep_attrs["motion"]),
                 image=g["image"][()],
                 joint=g["joint"][()],
+                action=g["action"][()],
                 phase=g["phase"][()],
                 privileged={k: v[()] for k, v in g["privileged"].items()},
                 layout=ep_attrs["layout"],

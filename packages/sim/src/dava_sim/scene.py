@@ -168,9 +168,13 @@ def look_at_xyaxes(pos: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 # The camera faces the arm from across the table: a camera behind the arm would see mostly
 # the arm's upper links (tried), this one sees gripper, object and tool unoccluded.
-CAMERA_POS = np.array([0.94, 0.1, 0.72])
-CAMERA_TARGET = np.array([0.47, 0.1, 0.1])
-CAMERA_FOVY = 52.0
+# Framed on the workspace (no sky above the table): high and steep so that the neutral
+# gripper (top edge) and the farthest object (bottom) both fit at fovy 42. The bottle spans
+# ~6 px of the 64x64 image (4 px in the first, wider framing, where the attention could not
+# find it).
+CAMERA_POS = np.array([0.86, 0.1, 0.95])
+CAMERA_TARGET = np.array([0.50, 0.1, 0.1])
+CAMERA_FOVY = 42.0
 
 
 def _arm_xml() -> str:
