@@ -36,7 +36,8 @@ def disc_episode(seed: int, length: int, size: int = SIZE) -> Episode:
     image[..., 2] = 60
     phase = np.ones(length, np.int8)
     phase[:2] = 0
-    return Episode(motion="picking", image=image, joint=joint, phase=phase,
+    action = np.concatenate([joint[1:], joint[-1:]])  # command = the next pose
+    return Episode(motion="picking", image=image, joint=joint, action=action, phase=phase,
                    privileged={"object": np.zeros((length, 3), np.float32),
                                "object_uv": np.stack([cx, cy], 1).astype(np.float32) / size},
                    layout={"object": [0.0, 0.0]}, seed=seed)

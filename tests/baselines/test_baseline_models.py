@@ -78,7 +78,8 @@ def test_padded_steps_change_neither_loss_nor_gradients(name: str) -> None:
 
     def losses_grads(img, joint, mask):
         module.zero_grad()
-        batch = {"image": img, "joint": joint, "joint_in": joint, "mask": mask}
+        batch = {"image": img, "joint": joint, "joint_in": joint, "target": joint * 0.5,
+                 "mask": mask}
         losses = module.compute_losses(batch)
         losses["loss"].backward()
         return losses, {n: p.grad.clone() for n, p in module.named_parameters()}
@@ -100,7 +101,7 @@ def test_padded_steps_change_neither_loss_nor_gradients(name: str) -> None:
 
 def test_keypoint_loss_reaches_the_key_fcn_unless_stopped() -> None:
     img, joint = inputs()
-    batch = {"image": img, "joint": joint, "joint_in": joint,
+    batch = {"image": img, "joint": joint, "joint_in": joint, "target": joint,
              "mask": torch.ones(B, T, dtype=torch.bool)}
 
     def key_grad(stop: bool) -> torch.Tensor:

@@ -31,7 +31,8 @@ def synth_episode(seed: int, t: int = 12, size: int = 16, j: int = 8,
     phase = np.full(t, 1, dtype=np.int8)
     phase[: max(1, t // 6)] = 0
     phase[-max(1, t // 6):] = 0
-    return Episode(motion=motion, image=image, joint=joint, phase=phase,
+    action = np.concatenate([joint[1:], joint[-1:]])  # command = the next pose
+    return Episode(motion=motion, image=image, joint=joint, action=action, phase=phase,
                    privileged={"object": np.zeros((t, 3), np.float32),
                                "object_uv": np.zeros((t, 2), np.float32)},
                    layout={"object": [0.0, 0.0]}, seed=seed)

@@ -22,7 +22,7 @@ size (which must be divisible by prod(strides)).
 :meth:`FCNAttention.forward` (teacher forcing) and :meth:`FCNAttention.step` (closed loop)
 compute the same function and return::
 
-    joint       (B, J)          predicted next joint (normalised)
+    joint       (B, J)          the next joint command (normalised)
     image_pred  (B, 3, H, W)    predicted next image in (0, 1)
     coords      (B, N, 2)       keypoints of this image in [0, 1], x = column, y = row
     coord_pred  (B, N, 2)       predicted next keypoints, same convention

@@ -1,9 +1,9 @@
 """The baselines' losses: next-step joint + next-image MSE (+ next-keypoint MSE for FCN
-Attention), all masked over valid (t, t+1) pairs with dava_core's ``masked_mse``.
+Attention), all masked over valid steps (or (t, t+1) pairs) with dava_core's ``masked_mse``.
 
 From a teacher-forced ``out`` (dicts of ``(B, T, ...)``, the predictions made at step t)::
 
-    L_joint = MSE(joint^t,      i_joint^{t+1})      normalised joints
+    L_joint = MSE(joint^t,      target^t)           normalised command applied after frame t
     L_image = MSE(image_pred^t, i_image^{t+1})      [0, 1] pixels
     L_coord = MSE(coord_pred^t, coords^{t+1})       FCN Attention: keypoints the (shared)
                                                     spatial softmax finds on the next image
@@ -46,10 +46,10 @@ def next_step_losses(out: dict[str, Tensor], batch: dict[str, Tensor],
     """``loss`` (weighted) and unweighted ``loss_joint``, ``loss_image`` (, ``loss_coord``).
 
     out: ``joint (B,T,J)``, ``image_pred (B,T,3,H,W)`` (, ``coord_pred``/``coords (B,T,N,2)``);
-    batch: dava_core.data keys ``joint`` (clean targets), ``image``, ``mask``.
+    batch: dava_core.data keys ``target`` (commands), ``image``, ``mask``.
     """
     pair = next_step_mask(batch["mask"])
-    l_joint = masked_mse(out["joint"][:, :-1], batch["joint"][:, 1:], pair)
+    l_joint = masked_mse(out["joint"], batch["target"], batch["mask"])
     l_image = masked_mse(out["image_pred"][:, :-1], batch["image"][:, 1:], pair)
     losses = {"loss_joint": l_joint, "loss_image": l_image}
     total = cfg.alpha_joint * l_joint + cfg.alpha_image * l_image

@@ -14,7 +14,7 @@ Lightning module; 64x64 when not given).
 :meth:`VanillaFCN.forward` (teacher forcing, all B*T frames through the convs in one call) and
 :meth:`VanillaFCN.step` (closed loop) compute the same function and return::
 
-    joint       (B, J)          predicted next joint (normalised)
+    joint       (B, J)          the next joint command (normalised)
     image_pred  (B, 3, H, W)    predicted next image in (0, 1)
     feat        (B, feat_dim)   image feature of this frame, in (-1, 1)
 

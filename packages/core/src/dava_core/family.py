@@ -29,7 +29,7 @@ class VisuomotorAttentionModule(SequenceLightningModule):
 
     def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         out = self.model(batch["image"], batch["joint_in"])
-        return bidirectional_loss(out, batch["joint"], batch["mask"], self.loss_config,
+        return bidirectional_loss(out, batch["target"], batch["mask"], self.loss_config,
                                   neutral=batch.get("neutral"))
 
 

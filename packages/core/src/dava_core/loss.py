@@ -1,10 +1,14 @@
 """Masked losses: the bi-directional loss (paper eq. 6) and the optional neutral-state loss.
 
-Bi-directional loss: the predictions made at step t are compared with step t+1::
+Bi-directional loss: the attention predictions made at step t are compared with step t+1,
+the joint prediction with the command applied after frame t::
 
     L_feat  = MSE(feat_pred^t,  A_feat^{t+1})     A^{t+1}: the same (weight-shared) attention
     L_coord = MSE(coord_pred^t, A_coord^{t+1})        on the actual next image, exactly what the
-    L_joint = MSE(joint_pred^t, i_joint^{t+1})        closed loop computes at t+1
+    L_joint = MSE(joint_pred^t, target^t)             closed loop computes at t+1; target^t =
+                                                      the dataset's ``action`` (the command the
+                                                      robot executes, not the lagging observed
+                                                      joints: docs/models.md)
     L = alpha_feat L_feat + alpha_coord L_coord + alpha_joint L_joint (+ neutral_weight L_neutral)
 
 By default gradients flow through both sides of L_feat / L_coord (the lab's practice: the
@@ -61,7 +65,8 @@ def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tenso
                        cfg: LossConfig, neutral: Tensor | None = None) -> dict[str, Tensor]:
     """Loss terms from a teacher-forced ``out`` (see :mod:`dava_core.model`).
 
-    joint_target ``(B, T, J)`` clean normalised joints; mask ``(B, T)``; neutral ``(B, T)``.
+    joint_target ``(B, T, J)`` normalised commands (batch ``target``: step t's prediction is
+    compared with step t's command); mask ``(B, T)``; neutral ``(B, T)``.
     Returns ``loss`` (weighted total) and the unweighted ``loss_feat``, ``loss_coord``,
     ``loss_joint`` and ``loss_neutral``.
     """
@@ -71,7 +76,7 @@ def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tenso
         feat_t, coord_t = feat_t.detach(), coord_t.detach()
     l_feat = masked_mse(out["feat_pred"][:, :-1], feat_t, pair)
     l_coord = masked_mse(out["coord_pred"][:, :-1], coord_t, pair)
-    l_joint = masked_mse(out["joint"][:, :-1], joint_target[:, 1:], pair)
+    l_joint = masked_mse(out["joint"], joint_target, mask)
     total = cfg.alpha_feat * l_feat + cfg.alpha_coord * l_coord + cfg.alpha_joint * l_joint
     losses = {"loss_feat": l_feat, "loss_coord": l_coord, "loss_joint": l_joint}
     if neutral is not None:

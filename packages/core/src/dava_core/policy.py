@@ -44,7 +44,7 @@ class Policy(Protocol):
 
     def step(self, image: np.ndarray, joint: np.ndarray
              ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """image uint8 (B,H,W,3), joint float32 (B,J) raw -> next joint (B,J) raw, info."""
+        """image uint8 (B,H,W,3), joint float32 (B,J) raw -> next joint command (B,J) raw, info."""
 
 
 class StepModel(Protocol):
