@@ -2,13 +2,18 @@
 
 Per head n, with K_n, V_n the head's channels of FCN1 / FCN2 over an h x w map (P = h*w)::
 
-    M_n      = Softmax2D(K_n . Q_n / sqrt(P))        (h, w), sums to 1
+    M_n      = Softmax2D(K_n . Q_n / tau)            (h, w), sums to 1
     a_feat_n = sum_p M_n(p) V_feat_n(p)               (v_dim,)
     a_coord_n= sum_p M_n(p) V_coord(p)                (2,) in [0, 1]
 
 V_coord is the absolute Cartesian position embedding: pixel centres ``((u+0.5)/w, (v+0.5)/h)``
 with x = column and y = row, the convention of the dataset's privileged ``*_uv`` projections.
 Being a convex combination of points in [0, 1]^2, every coordinate is in [0, 1].
+
+The temperature ``tau``: the paper prints sqrt(P) (8 on the 8x8 map) but not the magnitudes of
+K and Q it was tuned with. With Keras-like initialisation the logits K.Q/8 start at ~0.1, every
+heatmap is near uniform and the heads never find a 4-pixel blob; with tau = 1 they do (the
+learnability test, tests/core/test_learnability.py). ``temperature=None`` gives sqrt(P).
 """
 
 from __future__ import annotations
@@ -42,9 +47,14 @@ class SpatialAttention(nn.Module):
     :meth:`forward` per step (or over all steps at once when the query is known).
     """
 
-    def __init__(self, heads: int, q_dim: int, v_dim: int) -> None:
+    def __init__(self, heads: int, q_dim: int, v_dim: int,
+                 temperature: float | None = 1.0) -> None:
         super().__init__()
+        if temperature is not None and temperature <= 0:
+            raise ValueError(f"attention temperature must be > 0 (or None: sqrt(P)), "
+                             f"got {temperature}")
         self.heads, self.q_dim, self.v_dim = heads, q_dim, v_dim
+        self.temperature = temperature
         self._grid: dict[tuple, Tensor] = {}
 
     def grid(self, h: int, w: int, ref: Tensor) -> Tensor:
@@ -67,7 +77,8 @@ class SpatialAttention(nn.Module):
                 ) -> AttentionOutput:
         """key ``(..., N, q, P)``, value ``(..., N, P, v)``, query ``(..., N, q)``."""
         p = key.shape[-1]
-        logits = (query.unsqueeze(-2) @ key).squeeze(-2) / math.sqrt(p)  # (..., N, P)
+        tau = math.sqrt(p) if self.temperature is None else self.temperature
+        logits = (query.unsqueeze(-2) @ key).squeeze(-2) / tau  # (..., N, P)
         m = torch.softmax(logits, dim=-1)
         feat = (m.unsqueeze(-2) @ value).squeeze(-2)  # (..., N, v)
         coord = m @ self.grid(hw[0], hw[1], m)  # (..., N, 2)

@@ -11,6 +11,10 @@ from collections.abc import Sequence
 
 from torch import Tensor, nn
 
+# "zeros" lets the FCN detect the image border, so a head can lock onto a fixed corner
+# (constant coordinates); "replicate" gives it no border cue: only image content can be found.
+PADDING_MODES = ("zeros", "replicate")
+
 
 class FCN(nn.Module):
     """``(B, 3, H, W)`` in [0, 1] -> ``(B, out_channels, ~H/8, ~W/8)``."""
@@ -22,12 +26,17 @@ class FCN(nn.Module):
         kernel: int = 3,
         stride: int = 2,
         in_channels: int = 3,
+        padding_mode: str = "zeros",
     ) -> None:
         super().__init__()
+        if padding_mode not in PADDING_MODES:
+            raise ValueError(f"padding_mode must be one of {', '.join(PADDING_MODES)}, "
+                             f"got {padding_mode!r}")
         layers: list[nn.Module] = []
         chans = [in_channels, *hidden, out_channels]
         for i, (cin, cout) in enumerate(zip(chans[:-1], chans[1:], strict=True)):
-            layers.append(nn.Conv2d(cin, cout, kernel, stride, padding=kernel // 2))
+            layers.append(nn.Conv2d(cin, cout, kernel, stride, padding=kernel // 2,
+                                    padding_mode=padding_mode))
             if i < len(chans) - 2:
                 # LeakyReLU(0.3) as in the lab's models: no dead units on a tiny dataset.
                 layers.append(nn.LeakyReLU(0.3))

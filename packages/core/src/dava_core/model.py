@@ -12,7 +12,7 @@ Two entry points computing the same function (a test proves it):
 
 Both return (per step, or stacked over T at dim 1) a dict::
 
-    joint       (B, J)        predicted next joint o^{t+1} (normalised units)
+    joint       (B, J)        the joint command to apply after this frame (normalised units)
     feat_pred   (B, N, v)     predicted next A_feat^{t+1}
     coord_pred  (B, N, 2)     predicted next A_coord^{t+1}
     feat        (B, N, v)     A_feat^t from this image
@@ -57,12 +57,22 @@ class ModelConfig(PlainConfig):
     shared_hidden: int = 20
     shared_input: Literal["previous", "current"] = "previous"  # eq. 5 as printed: h_modal^{t-1}
     single_hidden: int = 50  # not in the paper: ~ the layered model's parameter count
+    # Left open by the paper (docs/models.md): the softmax temperature (null = sqrt(P), as
+    # printed; 1 lets the heads find small objects) and the spread of the initial queries.
+    attention_temperature: float | None = 1.0
+    query_init_std: float = 1.0
+    fcn_padding: Literal["zeros", "replicate"] = "zeros"  # FCN1/FCN2 border padding
 
     def __post_init__(self) -> None:
         if self.query not in ("active", "passive"):
             raise ValueError(f"query must be 'active' or 'passive', got {self.query!r}")
         if self.predictor not in ("layered", "single"):
             raise ValueError(f"predictor must be 'layered' or 'single', got {self.predictor!r}")
+        if self.attention_temperature is not None and self.attention_temperature <= 0:
+            raise ValueError(f"attention_temperature must be > 0 or null (sqrt(P)), got "
+                             f"{self.attention_temperature}")
+        if self.query_init_std < 0:
+            raise ValueError(f"query_init_std must be >= 0, got {self.query_init_std}")
 
 
 VARIANTS: dict[str, ModelConfig] = {
@@ -80,9 +90,11 @@ class VisuomotorAttentionModel(nn.Module):
         super().__init__()
         self.cfg, self.joint_dim = cfg, joint_dim
         n = cfg.heads
-        self.fcn_key = FCN(n * cfg.q_dim, cfg.fcn_hidden, cfg.kernel, cfg.stride)  # FCN1 -> K
-        self.fcn_value = FCN(n * cfg.v_dim, cfg.fcn_hidden, cfg.kernel, cfg.stride)  # FCN2 -> V
-        self.attention = SpatialAttention(n, cfg.q_dim, cfg.v_dim)
+        fcn = dict(hidden=cfg.fcn_hidden, kernel=cfg.kernel, stride=cfg.stride,
+                   padding_mode=cfg.fcn_padding)
+        self.fcn_key = FCN(n * cfg.q_dim, **fcn)  # FCN1 -> K
+        self.fcn_value = FCN(n * cfg.v_dim, **fcn)  # FCN2 -> V
+        self.attention = SpatialAttention(n, cfg.q_dim, cfg.v_dim, cfg.attention_temperature)
         feat_dim, coord_dim = n * cfg.v_dim, n * 2
         self.predictor: LayeredPredictor | SinglePredictor
         if cfg.predictor == "layered":
@@ -91,8 +103,10 @@ class VisuomotorAttentionModel(nn.Module):
         else:
             self.predictor = SinglePredictor(feat_dim, coord_dim, joint_dim, cfg.single_hidden)
         qcls = ActiveQuery if cfg.query == "active" else PassiveQuery
-        self.query = qcls(self.predictor.query_state_dim, n, cfg.q_dim, hidden=cfg.query_hidden)
+        self.query = qcls(self.predictor.query_state_dim, n, cfg.q_dim, hidden=cfg.query_hidden,
+                          bias_std=cfg.query_init_std)
         self.apply(keras_init)
+        self.query.reset_query_bias()  # after keras_init, which zeroes every bias
 
     # ------------------------------------------------------------------ helpers
     def _ref(self) -> Tensor:

@@ -1,7 +1,10 @@
 """Query sources for the attention (paper Section III-D and the Passive ablation).
 
 Active: Q^t = MLP(h^{t-1}) with h the previous shared (or single) LSTM hidden state; at t = 0
-h is the zero vector (the predictor's initial state), so Q^0 = MLP(0).
+h is the zero vector (the predictor's initial state), so Q^0 = MLP(0) = the last layer's bias.
+That bias is drawn N(0, bias_std^2) (default 1, as Passive's query): with the zero bias of a
+Keras-like init every head's query is exactly 0 at t = 0 and 1 and ~0.01 after, all heatmaps
+are uniform and the heads, identical, stay identical.
 Passive: one learned query per head, independent of the model's state.
 """
 
@@ -19,7 +22,7 @@ class ActiveQuery(nn.Module):
     depends_on_state = True
 
     def __init__(self, state_dim: int, heads: int, q_dim: int,
-                 hidden: Sequence[int] = (300, 100, 60)) -> None:
+                 hidden: Sequence[int] = (300, 100, 60), bias_std: float = 1.0) -> None:
         super().__init__()
         dims = [state_dim, *hidden]
         layers: list[nn.Module] = []
@@ -28,6 +31,15 @@ class ActiveQuery(nn.Module):
         layers.append(nn.Linear(dims[-1], heads * q_dim))  # linear: Q may take either sign
         self.net = nn.Sequential(*layers)
         self.heads, self.q_dim = heads, q_dim
+        self.bias_std = float(bias_std)
+        self.reset_query_bias()
+
+    def reset_query_bias(self) -> None:
+        """Draw the last layer's bias (= Q^0, distinct per head); call after a global init."""
+        last = self.net[-1]
+        assert isinstance(last, nn.Linear) and last.bias is not None
+        with torch.no_grad():
+            last.bias.normal_(0.0, self.bias_std)
 
     def forward(self, h: Tensor) -> Tensor:
         return self.net(h).reshape(h.shape[0], self.heads, self.q_dim)
@@ -38,10 +50,14 @@ class PassiveQuery(nn.Module):
 
     depends_on_state = False
 
-    def __init__(self, state_dim: int, heads: int, q_dim: int, **_: object) -> None:
+    def __init__(self, state_dim: int, heads: int, q_dim: int, bias_std: float = 1.0,
+                 **_: object) -> None:
         super().__init__()
-        # N(0, 1): distinct heads from the start, else identical heads stay identical.
-        self.query = nn.Parameter(torch.randn(heads, q_dim))
+        # N(0, bias_std^2): distinct heads from the start, else identical heads stay identical.
+        self.query = nn.Parameter(torch.randn(heads, q_dim) * bias_std)
+
+    def reset_query_bias(self) -> None:
+        """Nothing to redo: the query is its own parameter, untouched by the global init."""
 
     def forward(self, h: Tensor) -> Tensor:
         return self.query.unsqueeze(0).expand(h.shape[0], -1, -1)

@@ -1,0 +1,37 @@
+"""The blob check (dava_core.learnability): every attention variant must find one bright
+4x4-pixel blob on a 64x64 frame and read its position, in seconds. With the paper's printed
+sqrt(HW) temperature and zero-bias queries the model does not (measured: position error 0.19,
+the mean guess is ~0.2; closest head 0.26 away): the check tells the two apart."""
+
+import dava_core.family  # noqa: F401  (registers the variants)
+import pytest
+import torch
+from dava_core.learnability import blob_batch, blob_check
+
+
+@pytest.mark.parametrize("variant", ["active_layered", "passive_layered", "active_single",
+                                     "passive_single"])
+def test_attention_finds_the_blob(variant: str) -> None:
+    r = blob_check(variant)
+    # measured 0.006 (single) to 0.07 (passive layered, which reads coordinates 2 steps late)
+    assert r.pos_err < 0.1, f"{variant}: position error {r.pos_err:.3f} (mean guess ~0.2)"
+    # one 8x8 attention cell is 0.125 wide; measured 0.04 for every variant
+    assert r.head_dist is not None and r.head_dist < 0.08, \
+        f"{variant}: closest head {r.head_dist:.3f} from the blob"
+    assert r.heads_spread is not None and r.heads_spread > 0.1, "heads identical"
+
+
+def test_the_printed_temperature_and_dead_queries_do_not_find_it() -> None:
+    """The recipe the paper leaves open matters: the first build's settings fail the check."""
+    r = blob_check("active_layered",
+                   model={"attention_temperature": None, "query_init_std": 0.0})
+    assert r.pos_err > 0.15 and r.head_dist is not None and r.head_dist > 0.15
+
+
+def test_blob_batch_target_is_the_blob_centre() -> None:
+    b = blob_batch(torch.Generator().manual_seed(0), batch=4, t=2, size=64, blob=4)
+    img = b["image"][:, 0, 0]  # red channel (B, H, W)
+    for i in range(4):
+        rows, cols = torch.nonzero(img[i] > 0.8, as_tuple=True)
+        centre = torch.stack([cols.float().mean() + 0.5, rows.float().mean() + 0.5]) / 64
+        assert torch.allclose(centre, b["target"][i, 0], atol=1e-4)
