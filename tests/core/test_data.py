@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 import torch
-from dava_core.data import AugmentConfig, DemoDataModule, augment_batch
+from dava_core.data import AugmentConfig, DemoDataModule, LengthBucketSampler, augment_batch
 from dava_core.normalize import Normalizer
 from dava_sim.dataset import DatasetError
 
@@ -24,6 +24,38 @@ def test_batches_pad_to_longest_with_mask(make_dataset) -> None:
     assert torch.equal(batch["joint"], batch["joint_in"])  # augmentation off by default
     assert batch["neutral"][0, 0] and not batch["neutral"][1, 9]  # padding is never neutral
     assert dm.neutral_index == 0 and dm.joint_dim == 8 and dm.image_size == (16, 16)
+
+
+def test_length_buckets_hold_one_length_and_cover_every_episode_once() -> None:
+    lengths = [60, 120, 60, 60, 120, 60, 60, 120, 60, 60, 60]
+    torch.manual_seed(0)
+    sampler = LengthBucketSampler(lengths, batch_size=3)
+    epochs = [list(sampler) for _ in range(2)]
+    for batches in epochs:
+        assert len(batches) == len(sampler) == 3 + 1  # 8 of 60 -> 3 batches, 3 of 120 -> 1
+        assert sorted(i for b in batches for i in b) == list(range(len(lengths)))
+        assert all(len({lengths[i] for i in b}) == 1 for b in batches)
+    assert epochs[0] != epochs[1]  # reshuffled every epoch
+    torch.manual_seed(0)
+    assert list(LengthBucketSampler(lengths, batch_size=3)) == epochs[0]  # seeded
+
+
+def test_bucketed_loader_pads_nothing(make_dataset) -> None:
+    dm = DemoDataModule(make_dataset(lengths=(12, 8, 12, 8)), batch_size=2,
+                        bucket_by_length=True)
+    dm.setup("fit")
+    for batch in dm.train_dataloader():
+        assert batch["mask"].all()  # equal lengths: no padded step
+        assert batch["target"].shape == batch["joint"].shape
+
+
+def test_normalizer_covers_joints_and_commands(make_dataset) -> None:
+    dm = DemoDataModule(make_dataset(), joint_range=(0.1, 0.9))
+    dm.setup()
+    both = np.concatenate([it[k].numpy() for it in dm.train_set.items
+                           for k in ("joint", "target")])
+    np.testing.assert_allclose(both.min(0), 0.1, atol=1e-6)
+    np.testing.assert_allclose(both.max(0), 0.9, atol=1e-6)
 
 
 def test_normalizer_fits_train_split_and_inverts(make_dataset) -> None:

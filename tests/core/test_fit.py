@@ -32,3 +32,23 @@ def test_variant_fits_two_sequences(name: str, two_sequences) -> None:
         history.append(float(losses["loss_joint"].detach()))
     first, last = history[0], min(history[-10:])
     assert last * 10 <= first, f"{name}: joint loss {first:.4f} -> {last:.4f}"
+
+
+def test_cosine_schedule_anneals_to_the_final_rate(tmp_path, synth_writer) -> None:
+    from dava_core.train import fit_model
+
+    path = synth_writer(tmp_path, lengths=(6, 6), val_lengths=())
+    rates = []
+
+    class Record(L.Callback):
+        def on_train_epoch_start(self, trainer, pl_module) -> None:
+            rates.append(trainer.optimizers[0].param_groups[0]["lr"])
+
+    fit_model("passive_single", path, tmp_path / "run", max_epochs=4, lr=1e-2,
+              lr_schedule="cosine", lr_min_ratio=0.1, batch_size=2, progress_bar=False,
+              callbacks=[Record()], accelerator="cpu")
+    assert rates[0] == pytest.approx(1e-2)
+    assert all(a > b for a, b in zip(rates, rates[1:], strict=False))  # decreasing every epoch
+    assert rates[-1] > 1e-3  # ends at lr * 0.1 after the last epoch, not before it
+    with pytest.raises(ValueError, match="lr_schedule"):
+        build_module("passive_single", joint_dim=8, lr_schedule="step")

@@ -110,6 +110,9 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
             k = metrics[tr.success_metric(motion, "count")]
             assert k == int(k) and 0 <= k <= SMOKE_TRIALS
             assert metrics[tr.success_metric(motion, "rate")] == k / SMOKE_TRIALS
+            # every failed trial is counted under exactly one reason
+            failed = sum(v for key, v in metrics.items() if key.startswith(f"failure/{motion}/"))
+            assert failed == SMOKE_TRIALS - k
         assert run.data.params["model.name"] == run.data.tags[tr.TAG_MODEL]
         assert run.data.params["torch_threads"] == str(dc.threads_per_job(2))
         arts = _artifacts(client, run.info.run_id)
@@ -120,6 +123,10 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
         history = client.get_metric_history(run.info.run_id, tr.VAL_LOSS_JOINT)
         assert [m.step for m in history] == [0, 1]  # per epoch, smoke = 2 epochs
         assert [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")] == [0, 1]
+        for motion in tr.MOTIONS:  # the success curve: the smoke preset evaluates every epoch
+            curve = client.get_metric_history(run.info.run_id, f"val_success/{motion}/rate")
+            assert [m.step for m in curve] == [0, 1]
+            assert all(m.value in (0.0, 1.0) for m in curve)  # 1 trial per motion
 
 
 @pytest.mark.slow

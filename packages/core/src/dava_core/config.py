@@ -40,11 +40,21 @@ TABLE_MODELS: tuple[str, ...] = ("active_layered", "vanilla_fcn", "fcn_attention
                                  "active_single", "passive_layered", "passive_single")
 # The cells of the Table I sweep: the six models, then the expert reference column.
 SWEEP_MODELS: tuple[str, ...] = (*TABLE_MODELS, EXPERT)
-PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
+PRESETS: tuple[str, ...] = ("smoke", "quick", "cpu", "paper")
 
 
 class ConfigError(ValueError):
     """A config that must not reach training; the message names the key and the fix."""
+
+
+@dataclass
+class AugmentSettings:
+    """Training-time augmentation (:class:`dava_core.data.AugmentConfig`); 0 = off."""
+
+    brightness: float = 0.0  # max shift of a sequence's pixels ([0, 1] units)
+    contrast: float = 0.0  # max relative contrast change
+    image_noise: float = 0.0  # per-pixel Gaussian std
+    joint_noise: float = 0.0  # Gaussian std on the input joints (normalised units)
 
 
 @dataclass
@@ -58,6 +68,8 @@ class DataConfig:
     batch_size: int = 5
     num_workers: int = 0
     max_train_episodes: int | None = None  # None: all
+    bucket_by_length: bool = False  # batches of equal-length episodes (no padding compute)
+    augment: AugmentSettings = field(default_factory=AugmentSettings)
 
 
 @dataclass
@@ -88,6 +100,9 @@ class ModelConfig:
     shared_hidden: int | None = None
     shared_input: str | None = None  # previous | current
     single_hidden: int | None = None
+    attention_temperature: float | None = None  # softmax(K.Q / tau)
+    query_init_std: float | None = None
+    fcn_padding: str | None = None  # zeros | replicate
     # -- the existing models: dava_baselines VanillaFCNConfig / FCNAttentionConfig
     conv_filters: list[int] | None = None
     kernel_size: int | None = None
@@ -111,6 +126,8 @@ class TrainerConfig:
 
     max_epochs: int = 15000
     lr: float = 0.001
+    lr_schedule: str = "constant"  # constant | cosine (per epoch, to lr * lr_min_ratio)
+    lr_min_ratio: float = 0.01
     optimizer: str = "adam"
     gradient_clip_val: float | None = None
     accelerator: str = "auto"
@@ -135,6 +152,10 @@ class EvalConfig:
     record_videos: int = 2  # videos per motion, with attention overlays
     batch_size: int = 30  # trials advanced together (one batched policy.step per control step)
     checkpoint: str = "last"  # the primary number is the last checkpoint, never the best
+    # the success curve during training (dava_core.success_curve): every K epochs, this many
+    # trials per motion at validation layouts; 0 = off
+    curve_every_n_epochs: int = 0
+    curve_trials_per_motion: int = 10
 
 
 @dataclass
@@ -226,13 +247,20 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
         raise ConfigError(f"trainer.max_epochs must be a positive number of epochs, "
                           f"got {t.max_epochs}")
     _positive(t.lr, "trainer.lr")
+    if t.lr_schedule not in ("constant", "cosine"):
+        raise ConfigError(f"trainer.lr_schedule={t.lr_schedule!r}: use constant or cosine")
+    if not 0.0 <= t.lr_min_ratio <= 1.0:
+        raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
     _positive(cfg.data.batch_size, "data.batch_size")
+    for key in ("brightness", "contrast", "image_noise", "joint_noise"):
+        _positive(getattr(cfg.data.augment, key), f"data.augment.{key}", allow_zero=True)
     _positive(t.val_every_n_epochs, "trainer.val_every_n_epochs")
     _positive(t.checkpoint_every_n_epochs, "trainer.checkpoint_every_n_epochs")
     if t.gradient_clip_val is not None:
         _positive(t.gradient_clip_val, "trainer.gradient_clip_val")
     for key in ("heads", "q_dim", "v_dim", "kernel", "stride", "modal_hidden", "shared_hidden",
-                "single_hidden", "kernel_size", "feat_dim", "rnn_units", "temperature",
+                "single_hidden", "attention_temperature",
+                "kernel_size", "feat_dim", "rnn_units", "temperature",
                 "heatmap_size"):
         if getattr(m, key) is not None:
             _positive(getattr(m, key), f"model.{key}")
@@ -248,6 +276,8 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     _positive(cfg.eval.batch_size, "eval.batch_size")
     _positive(cfg.eval.record_videos, "eval.record_videos", allow_zero=True)
     _positive(cfg.eval.horizon_margin, "eval.horizon_margin")
+    _positive(cfg.eval.curve_every_n_epochs, "eval.curve_every_n_epochs", allow_zero=True)
+    _positive(cfg.eval.curve_trials_per_motion, "eval.curve_trials_per_motion")
     if cfg.eval.checkpoint != "last":
         raise ConfigError(f"eval.checkpoint={cfg.eval.checkpoint!r}: only 'last' is evaluated "
                           "(DESIGN: the primary number is the last checkpoint, never the best)")

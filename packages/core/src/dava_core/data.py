@@ -3,8 +3,11 @@
 A batch is a dict (B episodes, T = longest episode in the batch, J joints, H x W images)::
 
     image     float32 (B, T, 3, H, W)  in [0, 1] (augmented when training with augmentation)
-    joint     float32 (B, T, J)        clean joints min-max scaled into ``joint_range``: targets
+    joint     float32 (B, T, J)        clean observed joints min-max scaled into ``joint_range``
     joint_in  float32 (B, T, J)        joints fed to the model (``joint`` + optional noise)
+    target    float32 (B, T, J)        the command applied after frame t (the dataset's
+                                       ``action``), scaled like ``joint``: what the model
+                                       predicts at step t and the closed loop executes
     mask      bool    (B, T)           True on real steps, False on padding
     neutral   bool    (B, T)           True where the phase is "neutral" (optional state loss)
     length    int64   (B,)             real length of each episode
@@ -26,7 +29,7 @@ import numpy as np
 import torch
 from dava_sim.dataset import Dataset, DatasetError, Episode, read_dataset
 from torch import Tensor
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, Sampler
 from torch.utils.data import Dataset as TorchDataset
 
 from dava_core.normalize import Normalizer
@@ -68,6 +71,7 @@ class EpisodeDataset(TorchDataset):
                 self.items.append({
                     "image": torch.as_tensor(ep.image),  # uint8 (T, H, W, 3)
                     "joint": normalizer.normalize_joint(torch.as_tensor(ep.joint)),
+                    "target": normalizer.normalize_joint(torch.as_tensor(ep.action)),
                     "neutral": neutral,
                 })
 
@@ -97,10 +101,11 @@ class Collate:
         image = torch.stack([_pad_to(it["image"], t) for it in items])
         image = Normalizer.normalize_image(image)  # (B, T, 3, H, W)
         joint = torch.stack([_pad_to(it["joint"], t) for it in items])
+        target = torch.stack([_pad_to(it["target"], t) for it in items])
         neutral = torch.stack([_pad_to(it["neutral"], t) for it in items])
         mask = torch.arange(t)[None, :] < lengths[:, None]
-        batch = {"image": image, "joint": joint, "joint_in": joint, "mask": mask,
-                 "neutral": neutral & mask, "length": lengths}
+        batch = {"image": image, "joint": joint, "joint_in": joint, "target": target,
+                 "mask": mask, "neutral": neutral & mask, "length": lengths}
         if self.augment is not None:
             batch = augment_batch(batch, self.augment)
         return batch
@@ -127,6 +132,43 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     return out
 
 
+class LengthBucketSampler(Sampler[list[int]]):
+    """Batches of episodes of equal length, in a random order every epoch.
+
+    A batch is padded to its longest episode, so a batch mixing 60-step picking and 120-step
+    consecutive episodes computes 120 steps for every row. Grouping by length first computes
+    each episode's own length: on the tool-use dataset (24 episodes of 60 steps, 12 of 120) an
+    epoch runs ~30% fewer recurrent steps. Within a length, and across batches, the order is
+    shuffled with torch's global generator (seeded by ``fit_model``).
+    """
+
+    def __init__(self, lengths: Sequence[int], batch_size: int, shuffle: bool = True) -> None:
+        self.lengths = [int(v) for v in lengths]
+        self.batch_size = int(batch_size)
+        self.shuffle = shuffle
+
+    def _batches(self) -> list[list[int]]:
+        order = (torch.randperm(len(self.lengths)).tolist() if self.shuffle
+                 else list(range(len(self.lengths))))
+        groups: dict[int, list[int]] = {}
+        for i in order:
+            groups.setdefault(self.lengths[i], []).append(i)
+        batches = [g[k:k + self.batch_size] for _, g in sorted(groups.items())
+                   for k in range(0, len(g), self.batch_size)]
+        if self.shuffle:
+            batches = [batches[i] for i in torch.randperm(len(batches)).tolist()]
+        return batches
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        return iter(self._batches())
+
+    def __len__(self) -> int:
+        counts: dict[int, int] = {}
+        for n in self.lengths:
+            counts[n] = counts.get(n, 0) + 1
+        return sum(-(-c // self.batch_size) for c in counts.values())
+
+
 class DemoDataModule(L.LightningDataModule):
     """Train/val splits of one HDF5 dataset (``dava_sim.dataset`` schema).
 
@@ -137,6 +179,8 @@ class DemoDataModule(L.LightningDataModule):
         joint_range: target range of the per-joint min-max scaling.
         augment: :class:`AugmentConfig` or a dict of its fields; off by default.
         num_workers: DataLoader workers (0: the data is in memory already).
+        bucket_by_length: training batches hold episodes of one length
+            (:class:`LengthBucketSampler`), so short episodes are not padded to long ones.
     """
 
     def __init__(
@@ -147,6 +191,7 @@ class DemoDataModule(L.LightningDataModule):
         augment: AugmentConfig | dict[str, float] | None = None,
         num_workers: int = 0,
         shuffle: bool = True,
+        bucket_by_length: bool = False,
     ) -> None:
         super().__init__()
         self.path = Path(path)
@@ -157,10 +202,11 @@ class DemoDataModule(L.LightningDataModule):
         self.augment = augment or AugmentConfig()
         self.num_workers = int(num_workers)
         self.shuffle = shuffle
+        self.bucket_by_length = bool(bucket_by_length)
         self.save_hyperparameters({
             "path": str(self.path), "batch_size": self.batch_size,
             "joint_range": list(self.joint_range), "augment": asdict(self.augment),
-            "num_workers": self.num_workers,
+            "num_workers": self.num_workers, "bucket_by_length": self.bucket_by_length,
         })
         self._data: Dataset | None = None
         self._normalizer: Normalizer | None = None
@@ -178,8 +224,11 @@ class DemoDataModule(L.LightningDataModule):
                                "re-create it with `dava-collect`")
         self._check_consistent(data)
         self._data = data
-        self._normalizer = Normalizer.fit(np.concatenate([ep.joint for ep in train]),
-                                          self.joint_range)
+        # One scaling for observed joints and commands: the model reads the one and predicts
+        # the other in the same units (the gripper command reaches 0 while holding the bottle,
+        # where the observed opening never goes).
+        self._normalizer = Normalizer.fit(
+            np.concatenate([a for ep in train for a in (ep.joint, ep.action)]), self.joint_range)
         neutral = self.neutral_index
         self.train_set = EpisodeDataset(train, self._normalizer, neutral)
         self.val_set = EpisodeDataset(data.splits.get("val", []), self._normalizer, neutral)
@@ -244,6 +293,12 @@ class DemoDataModule(L.LightningDataModule):
     # ------------------------------------------------------------------ loaders
     def train_dataloader(self) -> DataLoader:
         self._require()
+        assert self.train_set is not None
+        if self.bucket_by_length:
+            lengths = [int(it["joint"].shape[0]) for it in self.train_set.items]
+            return DataLoader(self.train_set, batch_sampler=LengthBucketSampler(
+                lengths, self.batch_size, self.shuffle), collate_fn=Collate(self.augment),
+                num_workers=self.num_workers)
         return DataLoader(self.train_set, batch_size=self.batch_size, shuffle=self.shuffle,
                           collate_fn=Collate(self.augment), num_workers=self.num_workers)
 

@@ -9,7 +9,7 @@ metadata, the closed-loop policy - comes from the base)::
             # The returned module must implement the StepModel protocol (dava_core.policy):
             #   init_state(batch_size) -> state
             #   step(image (B,3,H,W) in [0,1], joint (B,J) normalised, state)
-            #       -> ({"joint": (B,J) next joint normalised, optional "coords" (B,N,2),
+            #       -> ({"joint": (B,J) next joint command normalised, optional "coords" (B,N,2),
             #            "heatmaps" (B,N,h,w), ...}, state)
             return MyNet(cfg, self.joint_dim)
 
@@ -23,7 +23,8 @@ metadata, the closed-loop policy - comes from the base)::
 
 Constructor arguments (all plain types: hparams must load with ``torch.load(weights_only=True)``):
 ``model_name`` (the registry name, filled in by ``build_module``), ``joint_dim``, ``model`` and
-``loss`` config dicts, ``lr`` (Adam), ``normalizer`` (``Normalizer.to_dict()`` of the training
+``loss`` config dicts, ``lr`` (Adam) and ``lr_schedule`` / ``lr_min_ratio``,
+``normalizer`` (``Normalizer.to_dict()`` of the training
 split) and ``image_size`` ([H, W], informative). Subclasses read ``self.loss_cfg`` (a dict).
 
 Logged per epoch: ``train/<key>`` and ``val/<key>`` for every key of ``compute_losses``.
@@ -42,6 +43,7 @@ from torch import Tensor, nn
 from dava_core.normalize import Normalizer
 
 CHECKPOINT_FORMAT = 1
+LR_SCHEDULES = ("constant", "cosine")
 _META_KEY = "dava"
 
 
@@ -57,8 +59,15 @@ class SequenceLightningModule(L.LightningModule):
         lr: float = 1e-3,
         normalizer: dict[str, Any] | None = None,
         image_size: Sequence[int] | None = None,
+        lr_schedule: str = "constant",
+        lr_min_ratio: float = 0.01,
     ) -> None:
         super().__init__()
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, "
+                             f"got {lr_schedule!r}")
+        if not 0.0 <= float(lr_min_ratio) <= 1.0:
+            raise ValueError(f"lr_min_ratio must be in [0, 1], got {lr_min_ratio}")
         self.save_hyperparameters({
             "model_name": str(model_name),
             "joint_dim": int(joint_dim),
@@ -67,6 +76,8 @@ class SequenceLightningModule(L.LightningModule):
             "lr": float(lr),
             "normalizer": dict(normalizer) if normalizer is not None else None,
             "image_size": [int(v) for v in image_size] if image_size is not None else None,
+            "lr_schedule": str(lr_schedule),
+            "lr_min_ratio": float(lr_min_ratio),
         })
         self.model_name = str(model_name)
         self.joint_dim = int(joint_dim)
@@ -105,8 +116,18 @@ class SequenceLightningModule(L.LightningModule):
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         return self._shared_step(batch, "val")
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        return torch.optim.Adam(self.parameters(), lr=self.hparams["lr"])
+    def configure_optimizers(self) -> Any:
+        """Adam at ``lr``; ``lr_schedule="cosine"`` anneals it per epoch to
+        ``lr * lr_min_ratio`` at the trainer's last epoch (a small final rate takes the last
+        bit of noise out of the joint commands, which a grasp needs to the centimetre)."""
+        lr = float(self.hparams["lr"])
+        opt = torch.optim.Adam(self.parameters(), lr=lr)
+        if self.hparams.get("lr_schedule", "constant") == "constant":
+            return opt
+        epochs = max(int(self.trainer.max_epochs or 1), 1)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+            opt, T_max=epochs, eta_min=lr * float(self.hparams.get("lr_min_ratio", 0.01)))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # Lets load_policy refuse a checkpoint whose registry name now builds another class.

@@ -24,9 +24,13 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
 
     model, loss = dc.module_kwargs(cfg.model)
     t = cfg.trainer
+    callbacks = [*callbacks, *success_curve_callbacks(cfg)]
     return fit_model(
         cfg.model.name, cfg.data.path, out_dir, int(t.max_epochs), int(cfg.seed),
-        model=model, loss=loss, lr=float(t.lr), batch_size=int(cfg.data.batch_size),
+        model=model, loss=loss, lr=float(t.lr), lr_schedule=str(t.lr_schedule),
+        lr_min_ratio=float(t.lr_min_ratio), batch_size=int(cfg.data.batch_size),
+        augment={k: float(v) for k, v in cfg.data.augment.items()},
+        bucket_by_length=bool(cfg.data.bucket_by_length),
         gradient_clip_val=t.gradient_clip_val,
         checkpoint_every_n_epochs=int(t.checkpoint_every_n_epochs),
         val_every_n_epochs=int(t.val_every_n_epochs), accelerator=str(t.accelerator),
@@ -35,6 +39,23 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
         trainer_kwargs={"deterministic": bool(t.deterministic), "precision": str(t.precision)},
         ckpt_path=ckpt_path,
     )
+
+
+def success_curve_callbacks(cfg: Any) -> list[Any]:
+    """The closed-loop success curve (``eval.curve_every_n_epochs`` > 0) for ``cfg``."""
+    e = cfg.eval
+    if not int(e.curve_every_n_epochs):
+        return []
+    from dava_sim.dataset import read_attrs
+
+    from dava_core.success_curve import SuccessCurveCallback
+
+    seed = int(read_attrs(cfg.data.path).get("seed", 0))  # the val split's layout seeds
+    return [SuccessCurveCallback(int(e.curve_every_n_epochs), int(e.curve_trials_per_motion),
+                                 list(e.motions), collection_seed=seed,
+                                 image_size=(int(cfg.data.image_height),
+                                             int(cfg.data.image_width)),
+                                 horizon_margin=float(e.horizon_margin))]
 
 
 def policy_from_config(cfg: Any, ckpt: Path | None) -> tuple[Any, tuple[int, int]]:

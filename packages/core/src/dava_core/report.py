@@ -302,38 +302,75 @@ def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
 
 def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
                          metric: str = tr.VAL_LOSS_JOINT) -> bool:
-    """Plot ``metric`` against step, one colour per model, one line per seed. False (and no
-    file) when no run logged it."""
+    """Left: ``metric`` against epoch; then one panel per motion with the closed-loop success
+    curve (``val_success/<motion>/rate``, :mod:`dava_core.success_curve`) where runs logged
+    it. One colour per model, one line per seed. False (and no file) when nothing was logged."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    from dava_core.success_curve import success_curve_metric
+
+    motions = [m for m, _ in ROWS]
+    fig, axes = plt.subplots(1, 1 + len(motions), figsize=(5 + 3.6 * len(motions), 4.2))
     labels = dict(COLUMNS)
-    drawn = False
+    drawn, curves = False, False
     values: list[float] = []
     for i, model in enumerate(m for m, _ in COLUMNS if m != tr.EXPERT):
         first = True
         for r in used[used["model"] == model].itertuples():
             hist = sorted(client.get_metric_history(r.run_id, metric), key=lambda m: m.step)
-            if not hist:
-                continue
-            values += [m.value for m in hist]
-            ax.plot([m.step for m in hist], [m.value for m in hist], color=f"C{i}", alpha=0.8,
-                    label=labels[model] if first else None)
-            first, drawn = False, True
+            if hist:
+                values += [m.value for m in hist]
+                axes[0].plot([m.step for m in hist], [m.value for m in hist], color=f"C{i}",
+                             alpha=0.8, label=labels[model] if first else None)
+                first, drawn = False, True
+            for ax, motion in zip(axes[1:], motions, strict=True):
+                h = sorted(client.get_metric_history(r.run_id, success_curve_metric(motion)),
+                           key=lambda m: m.step)
+                if h:
+                    ax.plot([m.step + 1 for m in h], [m.value for m in h], "o-", ms=3,
+                            color=f"C{i}", alpha=0.8)
+                    curves = True
     if drawn:
-        ax.set_xlabel("epoch")
-        ax.set_ylabel(metric)
+        axes[0].set_xlabel("epoch")
+        axes[0].set_ylabel(metric)
         if min(values) > 0:
-            ax.set_yscale("log")
-        ax.set_title("Validation joint loss (one line per seed)")
-        ax.legend()
+            axes[0].set_yscale("log")
+        axes[0].set_title("Validation joint loss (one line per seed)")
+        axes[0].legend(fontsize=8)
+        for ax, (_, label) in zip(axes[1:], ROWS, strict=True):
+            ax.set_title(f"{label}: success at validation layouts")
+            ax.set_xlabel("epoch")
+            ax.set_ylim(-0.05, 1.05)
+            if not curves:
+                ax.text(0.5, 0.5, "no success curve logged\n(eval.curve_every_n_epochs=0)",
+                        ha="center", va="center", transform=ax.transAxes, fontsize=8)
         fig.tight_layout()
-        fig.savefig(path, dpi=120)
+        fig.savefig(path, dpi=110)
     plt.close(fig)
     return drawn
+
+
+def failure_frame(used: pd.DataFrame) -> pd.DataFrame:
+    """Failure reasons per (motion, model): ``reason count, ...`` summed over seeds, from the
+    runs' ``failure/<motion>/<reason>`` metrics; "—" where nothing failed or nothing ran."""
+    from dava_core.rollout import FAILURE_PREFIX
+
+    data = {}
+    for model, label in COLUMNS:
+        sub = used[used["model"] == model]
+        col = []
+        for motion, _ in ROWS:
+            prefix = f"{FAILURE_PREFIX}/{motion}/"
+            counts = {c[len(prefix):]: int(round(sub[c].fillna(0).sum()))
+                      for c in sub.columns if c.startswith(prefix)}
+            parts = [f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]) if v]
+            col.append(", ".join(parts) if parts else EMPTY)
+        data[label] = col
+    return pd.DataFrame(data, index=pd.Index([label for _, label in ROWS],
+                                             name="failure reasons"))
 
 
 @dataclass(frozen=True)
@@ -375,7 +412,11 @@ def write_report(client: MlflowClient, experiment: str, out: Path) -> ReportFile
         _md_table(table_frame(cells, "<br>")), "",
         "## Paper (Hiruma et al., RA-L 2022, Table I) vs ours (mean over seeds)", "",
         _md_table(paper_frame(cells)), "",
-        "## Learning curves", "",
+        "## Failure reasons (trials, summed over seeds)", "",
+        _md_table(failure_frame(used)), "",
+        "## Learning and success curves", "",
+        "Validation joint loss per epoch and, where the runs logged it, the closed-loop "
+        "success rate at validation layouts during training (`eval.curve_every_n_epochs`).", "",
         "![learning curves](learning_curves.png)" if has_fig
         else f"No run logged `{tr.VAL_LOSS_JOINT}`.", "",
         "## Provenance", "", *provenance_lines(used, excluded), "",

@@ -55,6 +55,7 @@ from dava_core.rollout_outcome import OutcomeMonitor
 from dava_core.rollout_video import VIDEO_SIZE, TrialVideo
 
 JOINT_DIM = 8  # 7 arm angles [rad] + gripper opening [m]
+FAILURE_PREFIX = "failure"
 HORIZON_MARGIN = 1.2
 EVAL_SEED_OFFSET = 500_000
 _SEED_STRIDE = 100  # seeds of one protocol seed: offset + stride * seed + motion index
@@ -187,6 +188,16 @@ class EvalResult:
             out[f"success/{m}/count"] = float(k)
             out[f"success/{m}/trials"] = float(n)
             out[f"success/{m}/rate"] = k / n if n else math.nan
+        return out
+
+    def failure_metrics(self) -> dict[str, float]:
+        """``failure/<motion>/<reason>``: how many trials failed for each reason (only the
+        reasons that occurred; see :mod:`dava_core.rollout_outcome`)."""
+        out: dict[str, float] = {}
+        for r in self.records:
+            if not r.success:
+                key = f"{FAILURE_PREFIX}/{r.motion}/{r.failure_reason or 'other'}"
+                out[key] = out.get(key, 0.0) + 1.0
         return out
 
     def to_dataframe(self) -> pd.DataFrame:

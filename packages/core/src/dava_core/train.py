@@ -32,9 +32,12 @@ def fit_model(
     model: dict[str, Any] | None = None,
     loss: dict[str, Any] | None = None,
     lr: float = 1e-3,
+    lr_schedule: str = "constant",
+    lr_min_ratio: float = 0.01,
     batch_size: int = 5,
     joint_range: Sequence[float] = (0.1, 0.9),
     augment: dict[str, float] | None = None,
+    bucket_by_length: bool = False,
     gradient_clip_val: float | None = None,
     checkpoint_every_n_epochs: int = 1,
     val_every_n_epochs: int = 1,
@@ -58,10 +61,11 @@ def fit_model(
     L.seed_everything(seed, workers=True)
     out = Path(out_dir)
     dm = DemoDataModule(data_path, batch_size=batch_size, joint_range=joint_range,
-                        augment=augment)
+                        augment=augment, bucket_by_length=bucket_by_length)
     dm.setup("fit")
     module = build_module(model_name, joint_dim=dm.joint_dim, model=model, loss=loss, lr=lr,
-                          normalizer=dm.normalizer.to_dict(), image_size=list(dm.image_size))
+                          normalizer=dm.normalizer.to_dict(), image_size=list(dm.image_size),
+                          lr_schedule=lr_schedule, lr_min_ratio=lr_min_ratio)
     ckpt_cb = ModelCheckpoint(dirpath=out / "checkpoints", filename="epoch{epoch:05d}",
                               auto_insert_metric_name=False, monitor=None, save_top_k=1,
                               save_last=True, every_n_epochs=checkpoint_every_n_epochs,

@@ -152,7 +152,8 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
                                       videos=int(cfg.eval.record_videos),
                                       progress=_progress(cfg))
         metrics = tr.success_metrics(result.counts())
-        tr.log_metrics(client, cell.run_id, {**metrics, "time/fit_s": t_fit,
+        tr.log_metrics(client, cell.run_id, {**metrics, **result.failure_metrics(),
+                                             "time/fit_s": t_fit,
                                              "time/eval_s": result.wall_s})
         client.log_artifact(cell.run_id, str(resolved), "config")
         if ckpt is not None:

@@ -6,3 +6,5 @@ seed: 1000
 horizon_margin: 1.2    # rollout steps = margin x demonstration length
 record_videos: 2       # per motion, with attention overlays
 checkpoint: last       # the primary number is the last checkpoint, never the best
+curve_every_n_epochs: 0     # success curve during training: every K epochs (0 = off) ...
+curve_trials_per_motion: 10 # ... this many trials per motion at validation layouts

@@ -1,21 +1,31 @@
 # @package _global_
-# `make table` on a 2-core CPU: all six models + the expert, one seed, target under 60 minutes.
-# The epoch count is a time budget, not convergence (the paper trains 15000 epochs). Measured
-# seconds per epoch (full 36-episode dataset, batch 5, 1 torch thread, two jobs side by side on
-# the 2-core box): fcn_attention 14.3, active_single ~9, vanilla_fcn 7.2, active_layered 6.8,
-# passive_single ~5, passive_layered ~4.9 -> the table1 sweep's two joblib workers finish one
-# epoch of all six in ~26 s of wall time (~31 s when the box is busy). 100 epochs ~ 45-52 min of
-# training, plus ~1 min per model of startup and rollouts (90 trials, 3 videos), the expert
-# (~45 s) and the collection (~40 s): ~50-58 min for `make table`.
+# `make table` on a 2-core CPU: all six models + the expert, one seed, in at most 90 minutes.
+# The recipe (docs/models.md, "Training recipe"; every lever measured there): command labels,
+# Adam lr 3e-3 annealed by a cosine to 3e-5, gradient clipping at 1, bf16 autocast (this
+# CPU has AMX-bf16), batches of equal-length episodes, image/joint augmentation, and the
+# closed-loop success curve every 50 epochs (10 trials per motion at validation layouts).
+# 200 epochs are a time budget, not convergence (the paper trains 15000).
 preset: quick
 data:
   name: tooluse
   batch_size: 5
+  augment:
+    brightness: 0.05
+    contrast: 0.1
+    image_noise: 0.01
+    joint_noise: 0.03
 trainer:
-  max_epochs: 100
+  max_epochs: 200
+  lr: 0.003
+  lr_schedule: cosine
+  lr_min_ratio: 0.01
+  gradient_clip_val: 1.0
+  precision: bf16-mixed
   accelerator: cpu
   val_every_n_epochs: 10
   checkpoint_every_n_epochs: 10
 eval:
   trials_per_motion: 30
   record_videos: 1
+  curve_every_n_epochs: 50
+  curve_trials_per_motion: 10

@@ -20,3 +20,5 @@ eval:
   trials_per_motion: 2
   batch_size: 2
   record_videos: 0
+  curve_every_n_epochs: 1     # exercise the success curve: 1 trial per motion per epoch
+  curve_trials_per_motion: 1

@@ -1,11 +1,13 @@
 # Adam, lr 1e-3 (paper Section IV-B); epochs per preset.
 max_epochs: 15000
 lr: 0.001
+lr_schedule: constant   # constant | cosine (annealed per epoch to lr * lr_min_ratio)
+lr_min_ratio: 0.01
 optimizer: adam
 gradient_clip_val: null
 accelerator: auto
 devices: 1
-precision: 32-true
+precision: 32-true      # bf16-mixed: autocast (CPUs with AMX-bf16 train ~1.4-3x faster)
 deterministic: true
 val_every_n_epochs: 10
 checkpoint_every_n_epochs: 50
