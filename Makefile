@@ -40,12 +40,14 @@ COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --imag
 TABLE_COLLECT = $(or $(COLLECT_$(TABLE_PRESET)),--out "$$home/$(DATA)")
 TABLE_DATA = $(if $(COLLECT_$(TABLE_PRESET)),"$$home/data/$(TABLE_PRESET).h5","$$home/$(DATA)")
 
+# The contact sheet and the report are drawn after the sweep: written before it, a regenerated
+# (tracked) figure would make every run's provenance read "dirty".
 table: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
 	$(BIN)/dava-collect $(TABLE_COLLECT) --skip-existing --quiet || exit $$?; \
-	$(BIN)/dava-view $(TABLE_DATA) --sheet "$$home/reports/dataset/contact_sheet_$(TABLE_PRESET).png" || exit $$?; \
 	$(BIN)/dava-train --multirun --config-dir sweeps --config-name table1 \
 	  experiment=$(TABLE_PRESET) seed=0; status=$$?; \
+	$(BIN)/dava-view $(TABLE_DATA) --sheet "$$home/reports/dataset/contact_sheet_$(TABLE_PRESET).png" || exit $$?; \
 	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \
 	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \
 	echo "dava: compare the runs in the MLflow UI: make ui  (then open http://127.0.0.1:$${DAVA_UI_PORT:-5000}, experiment $(TABLE_EXPERIMENT))"; \

@@ -97,6 +97,22 @@ def test_augmentation_changes_inputs_not_targets(make_dataset) -> None:
     assert torch.equal(aug["joint"], batch["joint"])
     assert not torch.equal(aug["joint_in"], batch["joint"])
     assert not AugmentConfig().enabled
+    assert torch.equal(aug["target"], batch["target"])  # labels are never augmented
+
+
+def test_joint_dropout_holds_whole_sequences_at_their_first_frame(make_dataset) -> None:
+    dm = DemoDataModule(make_dataset(lengths=(12, 8, 10, 9)), batch_size=4, shuffle=False)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    out = augment_batch(batch, AugmentConfig(joint_dropout=0.5),
+                        torch.Generator().manual_seed(1))  # this seed drops rows 1 and 2
+    held = [bool((out["joint_in"][i] == batch["joint"][i, :1]).all()) for i in range(4)]
+    kept = [bool(torch.equal(out["joint_in"][i], batch["joint"][i])) for i in range(4)]
+    assert all(h != k for h, k in zip(held, kept, strict=True))  # each row: one or the other
+    assert any(held) and any(kept)
+    assert torch.equal(out["target"], batch["target"])
+    always = augment_batch(batch, AugmentConfig(joint_dropout=1.0))
+    assert torch.equal(always["joint_in"], batch["joint"][:, :1].expand_as(batch["joint"]))
 
 
 def test_wrong_schema_version_is_a_clear_error(make_dataset) -> None:

@@ -55,6 +55,7 @@ class AugmentSettings:
     contrast: float = 0.0  # max relative contrast change
     image_noise: float = 0.0  # per-pixel Gaussian std
     joint_noise: float = 0.0  # Gaussian std on the input joints (normalised units)
+    joint_dropout: float = 0.0  # P(a sequence's input joints are held at its first frame)
 
 
 @dataclass
@@ -252,8 +253,11 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     if not 0.0 <= t.lr_min_ratio <= 1.0:
         raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
     _positive(cfg.data.batch_size, "data.batch_size")
-    for key in ("brightness", "contrast", "image_noise", "joint_noise"):
+    for key in ("brightness", "contrast", "image_noise", "joint_noise", "joint_dropout"):
         _positive(getattr(cfg.data.augment, key), f"data.augment.{key}", allow_zero=True)
+    if cfg.data.augment.joint_dropout > 1:
+        raise ConfigError(f"data.augment.joint_dropout is a probability, got "
+                          f"{cfg.data.augment.joint_dropout}")
     _positive(t.val_every_n_epochs, "trainer.val_every_n_epochs")
     _positive(t.checkpoint_every_n_epochs, "trainer.checkpoint_every_n_epochs")
     if t.gradient_clip_val is not None:

@@ -44,13 +44,17 @@ class AugmentConfig:
     brightness: max absolute shift added to a whole sequence's pixels ([0, 1] units);
     contrast: max relative change of contrast about the sequence mean;
     image_noise: std of per-pixel Gaussian noise; joint_noise: std of Gaussian noise on the
-    *input* joints in normalised units (targets stay clean).
+    *input* joints in normalised units (targets stay clean); joint_dropout: probability that
+    a sequence's input joints are all replaced by its first frame's (the neutral pose), so
+    that the motion must be read from the images (teacher-forced joints reveal which motion
+    is under way after a few steps, and a model can learn to rely on them alone).
     """
 
     brightness: float = 0.0
     contrast: float = 0.0
     image_noise: float = 0.0
     joint_noise: float = 0.0
+    joint_dropout: float = 0.0
 
     @property
     def enabled(self) -> bool:
@@ -126,9 +130,15 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     if cfg.image_noise > 0:
         image = image + torch.randn(image.shape, generator=generator) * cfg.image_noise
     out = dict(batch, image=image.clamp(0.0, 1.0))
+    joint_in = batch["joint"]
+    if cfg.joint_dropout > 0:
+        drop = torch.rand(b, generator=generator) < cfg.joint_dropout  # (B,)
+        held = joint_in[:, :1].expand_as(joint_in)
+        joint_in = torch.where(drop[:, None, None], held, joint_in)
     if cfg.joint_noise > 0:
         noise = torch.randn(batch["joint"].shape, generator=generator) * cfg.joint_noise
-        out["joint_in"] = batch["joint"] + noise
+        joint_in = joint_in + noise
+    out["joint_in"] = joint_in
     return out
 
 

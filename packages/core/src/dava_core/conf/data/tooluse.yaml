@@ -12,3 +12,4 @@ augment:               # training-time augmentation, 0 = off (dava_core.data.Aug
   contrast: 0.0        # max relative contrast change about the sequence mean
   image_noise: 0.0     # per-pixel Gaussian std
   joint_noise: 0.0     # Gaussian std on the input joints (normalised units; targets stay clean)
+  joint_dropout: 0.0   # P(a sequence's input joints are held at its first frame: read the motion from images)
