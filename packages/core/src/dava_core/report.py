@@ -341,7 +341,7 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
         axes[0].set_title("Validation joint loss (one line per seed)")
         axes[0].legend(fontsize=8)
         for ax, (_, label) in zip(axes[1:], ROWS, strict=True):
-            ax.set_title(f"{label}: success at validation layouts")
+            ax.set_title(f"{label.split(' (')[0]}: val success", fontsize=10)
             ax.set_xlabel("epoch")
             ax.set_ylim(-0.05, 1.05)
             if not curves:
