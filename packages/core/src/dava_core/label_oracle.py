@@ -28,9 +28,7 @@ import numpy as np
 from dava_sim.layouts import Layout
 
 from dava_core.data import DemoDataModule
-from dava_core.rollout import EvalResult, default_horizon, evaluate
-
-JOINT_DIM = 8
+from dava_core.rollout import JOINT_DIM, EvalResult, default_horizon, evaluate
 
 
 class ReplayPolicy:
@@ -47,13 +45,12 @@ class ReplayPolicy:
                 raise ValueError(f"commands[{i}] must be (T, {JOINT_DIM}) with T >= 1, "
                                  f"got {c.shape}")
         self._k = 0
-        self._batch = 0
 
     def reset(self, batch_size: int) -> None:
         if batch_size != len(self.commands):
             raise ValueError(f"ReplayPolicy holds {len(self.commands)} sequences, the evaluator "
                              f"asks for a batch of {batch_size}: evaluate them in one batch")
-        self._batch, self._k = batch_size, 0
+        self._k = 0
 
     def step(self, image: np.ndarray, joint: np.ndarray
              ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
