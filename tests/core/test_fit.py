@@ -52,3 +52,20 @@ def test_cosine_schedule_anneals_to_the_final_rate(tmp_path, synth_writer) -> No
     assert rates[-1] > 1e-3  # ends at lr * 0.1 after the last epoch, not before it
     with pytest.raises(ValueError, match="lr_schedule"):
         build_module("passive_single", joint_dim=8, lr_schedule="step")
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_attention_lr_scale_gives_keys_and_queries_their_own_rate(name: str) -> None:
+    module = build_module(name, joint_dim=8, lr=3e-3, attention_lr_scale=0.25)
+    groups = module.configure_optimizers().param_groups
+    assert [g["lr"] for g in groups] == pytest.approx([3e-3, 7.5e-4])
+    att = {id(p) for p in groups[1]["params"]}
+    assert att == {id(p) for p in [*module.model.fcn_key.parameters(),
+                                   *module.model.query.parameters()]}
+    # every parameter is optimised exactly once
+    ids = [id(p) for g in groups for p in g["params"]]
+    assert sorted(ids) == sorted(id(p) for p in module.parameters())
+    one = build_module(name, joint_dim=8, lr=3e-3).configure_optimizers().param_groups
+    assert len(one) == 1 and one[0]["lr"] == pytest.approx(3e-3)
+    with pytest.raises(ValueError, match="attention_lr_scale"):
+        build_module(name, joint_dim=8, attention_lr_scale=0.0)

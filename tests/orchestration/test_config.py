@@ -136,6 +136,7 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     ("model.name=bogus", "unknown model 'bogus'; valid models: active_layered, active_single"),
     ("trainer.max_epochs=-5", "trainer.max_epochs must be a positive number of epochs, got -5"),
     ("trainer.lr=0", "trainer.lr must be > 0, got 0"),
+    ("trainer.attention_lr_scale=0", "trainer.attention_lr_scale must be > 0, got 0"),
     ("model.query=passive", "model 'active_layered' needs query=active predictor=layered"),
     ("preset=huge", "unknown preset 'huge'; valid presets: smoke, quick, cpu, paper"),
     ("eval.motions=[picking,pushing]", "eval.motions has unknown motion(s) ['pushing']"),

@@ -127,6 +127,15 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
             curve = client.get_metric_history(run.info.run_id, f"val_success/{motion}/rate")
             assert [m.step for m in curve] == [0, 1]
             assert all(m.value in (0.0, 1.0) for m in curve)  # 1 trial per motion
+        # where the heads look, every epoch: every model with attention coordinates
+        probe = client.get_metric_history(run.info.run_id, "attention/object_r2")
+        if name.startswith("vanilla_fcn"):
+            assert probe == []
+        else:
+            assert [m.step for m in probe] == [0, 1]
+            assert all(m.value <= 1.0 for m in probe)
+            heads = metrics["attention/heads_on_scene"]
+            assert heads == int(heads) and 0 <= heads <= 4
 
 
 @pytest.mark.slow

@@ -129,6 +129,7 @@ class TrainerConfig:
     lr: float = 0.001
     lr_schedule: str = "constant"  # constant | cosine (per epoch, to lr * lr_min_ratio)
     lr_min_ratio: float = 0.01
+    attention_lr_scale: float = 1.0  # x lr for keys + queries (models with attention_parameters)
     optimizer: str = "adam"
     gradient_clip_val: float | None = None
     accelerator: str = "auto"
@@ -157,6 +158,7 @@ class EvalConfig:
     # trials per motion at validation layouts; 0 = off
     curve_every_n_epochs: int = 0
     curve_trials_per_motion: int = 10
+    attention_probe_every_n_epochs: int = 0  # log attention/* (dava_core.attention_targets)
 
 
 @dataclass
@@ -252,6 +254,7 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
         raise ConfigError(f"trainer.lr_schedule={t.lr_schedule!r}: use constant or cosine")
     if not 0.0 <= t.lr_min_ratio <= 1.0:
         raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
+    _positive(t.attention_lr_scale, "trainer.attention_lr_scale")
     _positive(cfg.data.batch_size, "data.batch_size")
     for key in ("brightness", "contrast", "image_noise", "joint_noise", "joint_dropout"):
         _positive(getattr(cfg.data.augment, key), f"data.augment.{key}", allow_zero=True)
@@ -282,6 +285,8 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     _positive(cfg.eval.horizon_margin, "eval.horizon_margin")
     _positive(cfg.eval.curve_every_n_epochs, "eval.curve_every_n_epochs", allow_zero=True)
     _positive(cfg.eval.curve_trials_per_motion, "eval.curve_trials_per_motion")
+    _positive(cfg.eval.attention_probe_every_n_epochs, "eval.attention_probe_every_n_epochs",
+              allow_zero=True)
     if cfg.eval.checkpoint != "last":
         raise ConfigError(f"eval.checkpoint={cfg.eval.checkpoint!r}: only 'last' is evaluated "
                           "(DESIGN: the primary number is the last checkpoint, never the best)")

@@ -24,6 +24,8 @@ metadata, the closed-loop policy - comes from the base)::
 Constructor arguments (all plain types: hparams must load with ``torch.load(weights_only=True)``):
 ``model_name`` (the registry name, filled in by ``build_module``), ``joint_dim``, ``model`` and
 ``loss`` config dicts, ``lr`` (Adam) and ``lr_schedule`` / ``lr_min_ratio``,
+``attention_lr_scale`` (the multiplier of ``lr`` for the parameters a model's
+``attention_parameters()`` returns, when it has that method),
 ``normalizer`` (``Normalizer.to_dict()`` of the training
 split) and ``image_size`` ([H, W], informative). Subclasses read ``self.loss_cfg`` (a dict).
 
@@ -61,8 +63,11 @@ class SequenceLightningModule(L.LightningModule):
         image_size: Sequence[int] | None = None,
         lr_schedule: str = "constant",
         lr_min_ratio: float = 0.01,
+        attention_lr_scale: float = 1.0,
     ) -> None:
         super().__init__()
+        if not float(attention_lr_scale) > 0:
+            raise ValueError(f"attention_lr_scale must be > 0, got {attention_lr_scale}")
         if lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, "
                              f"got {lr_schedule!r}")
@@ -78,6 +83,7 @@ class SequenceLightningModule(L.LightningModule):
             "image_size": [int(v) for v in image_size] if image_size is not None else None,
             "lr_schedule": str(lr_schedule),
             "lr_min_ratio": float(lr_min_ratio),
+            "attention_lr_scale": float(attention_lr_scale),
         })
         self.model_name = str(model_name)
         self.joint_dim = int(joint_dim)
@@ -119,15 +125,31 @@ class SequenceLightningModule(L.LightningModule):
     def configure_optimizers(self) -> Any:
         """Adam at ``lr``; ``lr_schedule="cosine"`` anneals it per epoch to
         ``lr * lr_min_ratio`` at the trainer's last epoch (a small final rate takes the last
-        bit of noise out of the joint commands, which a grasp needs to the centimetre)."""
+        bit of noise out of the joint commands, which a grasp needs to the centimetre).
+
+        ``attention_lr_scale`` != 1 puts the model's ``attention_parameters()`` (what decides
+        where the heads look) in their own group at ``lr * attention_lr_scale``: under Adam a
+        high rate grows the keys and queries until every softmax is one-hot on a static cell
+        before the predictor can say which cell matters (docs/models.md, "Training recipe")."""
         lr = float(self.hparams["lr"])
-        opt = torch.optim.Adam(self.parameters(), lr=lr)
+        opt = torch.optim.Adam(self.param_groups(lr), lr=lr)
         if self.hparams.get("lr_schedule", "constant") == "constant":
             return opt
         epochs = max(int(self.trainer.max_epochs or 1), 1)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(
             opt, T_max=epochs, eta_min=lr * float(self.hparams.get("lr_min_ratio", 0.01)))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
+
+    def param_groups(self, lr: float) -> list[dict[str, Any]]:
+        """Adam's parameter groups: one at ``lr``, plus the attention group when scaled."""
+        scale = float(self.hparams.get("attention_lr_scale", 1.0))
+        attention = getattr(self.model, "attention_parameters", None)
+        if scale == 1.0 or attention is None:
+            return [{"params": list(self.parameters()), "lr": lr}]
+        att = list(attention())
+        ids = {id(p) for p in att}
+        rest = [p for p in self.parameters() if id(p) not in ids]
+        return [{"params": rest, "lr": lr}, {"params": att, "lr": lr * scale}]
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # Lets load_policy refuse a checkpoint whose registry name now builds another class.

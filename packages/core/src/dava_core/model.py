@@ -109,6 +109,10 @@ class VisuomotorAttentionModel(nn.Module):
         self.query.reset_query_bias()  # after keras_init, which zeroes every bias
 
     # ------------------------------------------------------------------ helpers
+    def attention_parameters(self) -> list[nn.Parameter]:
+        """What decides where the heads look: FCN1 (the keys) and the query source."""
+        return [*self.fcn_key.parameters(), *self.query.parameters()]
+
     def _ref(self) -> Tensor:
         return self.fcn_key.net[0].weight
 

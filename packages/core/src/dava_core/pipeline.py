@@ -24,11 +24,12 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
 
     model, loss = dc.module_kwargs(cfg.model)
     t = cfg.trainer
-    callbacks = [*callbacks, *success_curve_callbacks(cfg)]
+    callbacks = [*callbacks, *success_curve_callbacks(cfg), *attention_probe_callbacks(cfg)]
     return fit_model(
         cfg.model.name, cfg.data.path, out_dir, int(t.max_epochs), int(cfg.seed),
         model=model, loss=loss, lr=float(t.lr), lr_schedule=str(t.lr_schedule),
-        lr_min_ratio=float(t.lr_min_ratio), batch_size=int(cfg.data.batch_size),
+        lr_min_ratio=float(t.lr_min_ratio), attention_lr_scale=float(t.attention_lr_scale),
+        batch_size=int(cfg.data.batch_size),
         augment={k: float(v) for k, v in cfg.data.augment.items()},
         bucket_by_length=bool(cfg.data.bucket_by_length),
         gradient_clip_val=t.gradient_clip_val,
@@ -39,6 +40,16 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
         trainer_kwargs={"deterministic": bool(t.deterministic), "precision": str(t.precision)},
         ckpt_path=ckpt_path,
     )
+
+
+def attention_probe_callbacks(cfg: Any) -> list[Any]:
+    """Where the heads look (``eval.attention_probe_every_n_epochs`` > 0) for ``cfg``."""
+    every = int(cfg.eval.get("attention_probe_every_n_epochs", 0) or 0)
+    if not every:
+        return []
+    from dava_core.attention_targets import AttentionProbeCallback
+
+    return [AttentionProbeCallback(str(cfg.data.path), every)]
 
 
 def success_curve_callbacks(cfg: Any) -> list[Any]:

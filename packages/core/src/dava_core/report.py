@@ -300,11 +300,16 @@ def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
     return lines
 
 
+PROBE_METRIC = "attention/object_r2"
+
+
 def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
                          metric: str = tr.VAL_LOSS_JOINT) -> bool:
-    """Left: ``metric`` against epoch; then one panel per motion with the closed-loop success
-    curve (``val_success/<motion>/rate``, :mod:`dava_core.success_curve`) where runs logged
-    it. One colour per model, one line per seed. False (and no file) when nothing was logged."""
+    """Left: ``metric`` against epoch; then the attention probe's bottle R^2
+    (``attention/object_r2``, :mod:`dava_core.attention_targets`: 0 = the heads cannot tell
+    where the bottle is); then one panel per motion with the closed-loop success curve
+    (``val_success/<motion>/rate``, :mod:`dava_core.success_curve`) where runs logged it. One
+    colour per model, one line per seed. False (and no file) when nothing was logged."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -313,9 +318,10 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
     from dava_core.success_curve import success_curve_metric
 
     motions = [m for m, _ in ROWS]
-    fig, axes = plt.subplots(1, 1 + len(motions), figsize=(5 + 3.6 * len(motions), 4.2))
+    fig, axes = plt.subplots(1, 2 + len(motions), figsize=(8.6 + 3.6 * len(motions), 4.2))
+    probe_ax, axes = axes[1], [axes[0], *axes[2:]]
     labels = dict(COLUMNS)
-    drawn, curves = False, False
+    drawn, curves, probed = False, False, False
     values: list[float] = []
     for i, model in enumerate(m for m, _ in COLUMNS if m != tr.EXPERT):
         first = True
@@ -326,6 +332,11 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
                 axes[0].plot([m.step for m in hist], [m.value for m in hist], color=f"C{i}",
                              alpha=0.8, label=labels[model] if first else None)
                 first, drawn = False, True
+            h = sorted(client.get_metric_history(r.run_id, PROBE_METRIC), key=lambda m: m.step)
+            if h:
+                probe_ax.plot([m.step + 1 for m in h], [m.value for m in h], ".-", ms=3,
+                              color=f"C{i}", alpha=0.8)
+                probed = True
             for ax, motion in zip(axes[1:], motions, strict=True):
                 h = sorted(client.get_metric_history(r.run_id, success_curve_metric(motion)),
                            key=lambda m: m.step)
@@ -340,6 +351,13 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
             axes[0].set_yscale("log")
         axes[0].set_title("Validation joint loss (one line per seed)")
         axes[0].legend(fontsize=8)
+        probe_ax.set_title("Attention: bottle position R$^2$ (first frame)", fontsize=10)
+        probe_ax.set_xlabel("epoch")
+        probe_ax.set_ylim(-0.05, 1.05)
+        if not probed:
+            probe_ax.text(0.5, 0.5, "no attention probe logged\n"
+                          "(eval.attention_probe_every_n_epochs=0)", ha="center", va="center",
+                          transform=probe_ax.transAxes, fontsize=8)
         for ax, (_, label) in zip(axes[1:], ROWS, strict=True):
             ax.set_title(f"{label.split(' (')[0]}: val success", fontsize=10)
             ax.set_xlabel("epoch")

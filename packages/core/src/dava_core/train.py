@@ -34,6 +34,7 @@ def fit_model(
     lr: float = 1e-3,
     lr_schedule: str = "constant",
     lr_min_ratio: float = 0.01,
+    attention_lr_scale: float = 1.0,
     batch_size: int = 5,
     joint_range: Sequence[float] = (0.1, 0.9),
     augment: dict[str, float] | None = None,
@@ -65,7 +66,8 @@ def fit_model(
     dm.setup("fit")
     module = build_module(model_name, joint_dim=dm.joint_dim, model=model, loss=loss, lr=lr,
                           normalizer=dm.normalizer.to_dict(), image_size=list(dm.image_size),
-                          lr_schedule=lr_schedule, lr_min_ratio=lr_min_ratio)
+                          lr_schedule=lr_schedule, lr_min_ratio=lr_min_ratio,
+                          attention_lr_scale=attention_lr_scale)
     ckpt_cb = ModelCheckpoint(dirpath=out / "checkpoints", filename="epoch{epoch:05d}",
                               auto_insert_metric_name=False, monitor=None, save_top_k=1,
                               save_last=True, every_n_epochs=checkpoint_every_n_epochs,

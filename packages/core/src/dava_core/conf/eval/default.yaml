@@ -8,3 +8,4 @@ record_videos: 2       # per motion, with attention overlays
 checkpoint: last       # the primary number is the last checkpoint, never the best
 curve_every_n_epochs: 0     # success curve during training: every K epochs (0 = off) ...
 curve_trials_per_motion: 10 # ... this many trials per motion at validation layouts
+attention_probe_every_n_epochs: 0  # log where the heads look (attention/*) every K epochs (0 = off)

@@ -29,3 +29,4 @@ eval:
   record_videos: 1
   curve_every_n_epochs: 50
   curve_trials_per_motion: 10
+  attention_probe_every_n_epochs: 10

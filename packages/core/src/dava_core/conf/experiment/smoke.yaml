@@ -22,3 +22,4 @@ eval:
   record_videos: 0
   curve_every_n_epochs: 1     # exercise the success curve: 1 trial per motion per epoch
   curve_trials_per_motion: 1
+  attention_probe_every_n_epochs: 1
