@@ -1,3 +1,4 @@
+motion: dragging
 layouts:
 - object_x: 0.6643642236962667
   object_y: 0.009588766869437909

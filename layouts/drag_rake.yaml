@@ -1,3 +1,4 @@
+motion: dragging
 layouts:
 - object_x: 0.6360242830374768
   object_y: 0.010112129366091752

@@ -92,6 +92,19 @@ def test_layout_spec_errors(tmp_path, capsys) -> None:
                "does not exist")
 
 
+def test_a_layout_file_that_records_its_motion_is_checked_against_it(tmp_path, capsys) -> None:
+    from dava_core.evaluate_cli import parse_layout_specs
+
+    picks = tmp_path / "picks.yaml"
+    save_layouts(picks, [Layout(0.45, 0.0)], motion="picking")
+    layouts, motions = parse_layout_specs([str(picks)], ["picking", "dragging", "consecutive"])
+    assert motions == ["picking"] and list(layouts) == ["picking"]  # evaluated for picking only
+    _cli_fails(["--expert", "--layouts", f"dragging={picks}"], tmp_path, capsys,
+               f"holds picking layouts, not dragging; pass picking={picks}")
+    _cli_fails(["--expert", "--layouts", str(picks), "--motions", "dragging"], tmp_path, capsys,
+               "add picking to the motions")
+
+
 def test_evaluate_checks_every_layout_first() -> None:
     spy = Spy()
     layouts = [*protocol_layouts(0, 2, ["picking"])["picking"], Layout(0.45, 0.9)]

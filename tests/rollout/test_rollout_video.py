@@ -36,3 +36,20 @@ def test_video_has_horizon_plus_one_frames(reactive, tmp_path) -> None:
     assert [r.video is not None for r in res.records] == [True, True, False]
     frames = [f for f in iio.get_reader(res.videos[0])]
     assert len(frames) == 8 and frames[0].shape == (128, 128, 3)
+
+
+def test_dava_eval_writes_a_video_without_mujoco_gl_set(tmp_path) -> None:
+    """From a plain shell (no MUJOCO_GL) dava-eval renders headless instead of dying in GLFW."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    env.pop("DISPLAY", None)
+    out = tmp_path / "eval"
+    proc = subprocess.run(
+        [sys.executable, "-m", "dava_core.evaluate_cli", "--expert", "--motions", "picking",
+         "--trials", "1", "--batch-size", "1", "--videos", "1", "--horizon", "8",
+         "--out", str(out), "--quiet"], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (out / "videos" / "picking_trial000.mp4").stat().st_size > 0

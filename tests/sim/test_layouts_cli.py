@@ -3,7 +3,7 @@
 from pathlib import Path
 
 import pytest
-from dava_sim.layouts import DISTANT_RANGE, load_layouts, main, validate_layout
+from dava_sim.layouts import DISTANT_RANGE, load_layout_set, load_layouts, main, validate_layout
 
 
 def test_writes_seeded_set_with_relocation(tmp_path: Path) -> None:
@@ -20,6 +20,14 @@ def test_writes_seeded_set_with_relocation(tmp_path: Path) -> None:
     again = tmp_path / "again.json"
     assert main([*argv[:-1], str(again)]) == 0
     assert [lay.to_dict() for lay in load_layouts(again)] == [lay.to_dict() for lay in layouts]
+
+
+def test_the_file_records_its_motion(tmp_path: Path) -> None:
+    for suffix in ("yaml", "json"):
+        out = tmp_path / f"picks.{suffix}"
+        assert main(["--motion", "picking", "--n", "2", "--seed", "5", "--out", str(out)]) == 0
+        layouts, motion = load_layout_set(out)
+        assert motion == "picking" and len(layouts) == 2
 
 
 def test_tools_and_distractors(tmp_path: Path) -> None:

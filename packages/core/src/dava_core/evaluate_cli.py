@@ -6,6 +6,8 @@
     dava-eval --run-id 3f2a...          # downloads the run's last.ckpt from MLflow
     dava-eval --expert --out eval/expert                       # the reference column
     dava-eval --checkpoint last.ckpt --layouts held_out.yaml --motions dragging
+    dava-eval --checkpoint last.ckpt --layouts rake.yaml   # written by dava-layouts --motion M:
+                                                           # evaluated for M only
     dava-eval --checkpoint last.ckpt --layouts picking=a.yaml dragging=b.json
 
 Writes ``<out>/trials.csv`` (one row per trial), ``<out>/metrics.json``
@@ -24,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dava_sim.layouts import MOTIONS, Layout, LayoutError, load_layouts
+from dava_sim.layouts import MOTIONS, Layout, LayoutError, load_layout_set
 
 from dava_core.rollout import JOINT_DIM, EvalResult, run_protocol
 
@@ -36,13 +38,18 @@ class EvalInputError(ValueError):
     """Bad command-line input (layout spec, run id, options); the message says what to fix."""
 
 
-def parse_layout_specs(specs: Sequence[str], motions: Sequence[str]) -> dict[str, list[Layout]]:
-    """``["FILE"]`` (for every motion) or ``["MOTION=FILE", ...]`` -> layouts per motion.
+def parse_layout_specs(specs: Sequence[str], motions: Sequence[str]
+                       ) -> tuple[dict[str, list[Layout]], list[str]]:
+    """``["FILE"]`` or ``["MOTION=FILE", ...]`` -> (layouts per motion, motions to evaluate).
 
-    Raises :class:`LayoutError` for a file that does not parse or holds a layout outside the
-    workspace, :class:`EvalInputError` for a spec naming an unknown motion or a missing file.
+    A file written by ``dava-layouts --motion M`` records M and is evaluated for M alone (the
+    motions to evaluate shrink to those such files name); a file that records no motion serves
+    every motion in ``motions``. Raises :class:`LayoutError` for a file that does not parse or
+    holds a layout outside the workspace, :class:`EvalInputError` for a spec naming an unknown
+    motion, a missing file, or a motion that contradicts the one the file records.
     """
     out: dict[str, list[Layout]] = {}
+    recorded_only = True
     for spec in specs:
         motion, sep, file = spec.partition("=")
         if not sep:
@@ -54,19 +61,31 @@ def parse_layout_specs(specs: Sequence[str], motions: Sequence[str]) -> dict[str
         if not path.is_file():
             raise EvalInputError(f"--layouts {spec}: layout file {path} does not exist")
         try:
-            layouts = load_layouts(path)
+            layouts, recorded = load_layout_set(path)
         except LayoutError:
             raise
         except Exception as exc:  # noqa: BLE001 - YAML/JSON syntax errors, suffix errors
             raise LayoutError(f"layout file {path} cannot be read: {type(exc).__name__}: "
                               f"{exc}") from exc
+        if recorded and motion and recorded != motion:
+            raise EvalInputError(f"--layouts {spec}: layout file {path} holds {recorded} "
+                                 f"layouts, not {motion}; pass {recorded}={path}")
+        if recorded and not motion:
+            if recorded not in motions:
+                raise EvalInputError(f"--layouts {spec}: layout file {path} holds {recorded} "
+                                     f"layouts, but the motions to evaluate are "
+                                     f"{', '.join(motions)}; add {recorded} to the motions")
+            motion = recorded
+        recorded_only = recorded_only and not sep and bool(recorded)
         for m in ([motion] if motion else motions):
             out[m] = layouts
+    if recorded_only:  # every file named its motion: evaluate just those
+        return out, [m for m in motions if m in out]
     missing = [m for m in motions if m not in out]
     if missing:
         raise EvalInputError(f"--layouts gives no layouts for motion(s) {missing}; pass one "
                              "file for all motions or MOTION=FILE for each")
-    return out
+    return out, list(motions)
 
 
 def download_checkpoint(run_id: str, dst: Path, artifact_path: str | None = None,
@@ -178,11 +197,14 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
         raise EvalInputError(f"unknown motion(s) {unknown}; valid motions: {', '.join(MOTIONS)}")
     if args.trials < 1 or args.batch_size < 1 or args.videos < 0:
         raise EvalInputError("--trials and --batch-size must be >= 1, --videos >= 0")
-    horizons = _horizons(args.horizon, args.motions)
-    layouts = parse_layout_specs(args.layouts, args.motions) if args.layouts else None
+    motions = list(args.motions)
+    layouts = None
+    if args.layouts:
+        layouts, motions = parse_layout_specs(args.layouts, motions)
+    horizons = _horizons(args.horizon, motions)
     with tempfile.TemporaryDirectory(prefix="dava-eval-") as tmp:
         policy, image_size = _load_model(args, Path(tmp))
-    return run_protocol(policy, args.seed, n_trials=args.trials, motions=args.motions,
+    return run_protocol(policy, args.seed, n_trials=args.trials, motions=motions,
                         layouts=layouts, horizons=horizons, batch_size=args.batch_size,
                         out_dir=args.out, videos_per_motion=args.videos,
                         record_states=args.record_states, progress=not args.quiet,

@@ -101,7 +101,7 @@ def evaluate_from_config(cfg: Any, policy: Any, image_size: tuple[int, int], out
     if e.layouts is not None:
         from dava_core.evaluate_cli import parse_layout_specs
 
-        layouts = parse_layout_specs([str(e.layouts)], motions)
+        layouts, motions = parse_layout_specs([str(e.layouts)], motions)
     horizons = {m: default_horizon(m, float(e.horizon_margin)) for m in motions}
     return run_protocol(policy, int(e.seed), n_trials=int(e.trials_per_motion), motions=motions,
                         layouts=layouts, horizons=horizons, batch_size=int(e.batch_size),

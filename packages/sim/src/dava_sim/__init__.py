@@ -5,3 +5,12 @@ Modules: ``scene`` (MJCF generation, tools), ``env`` (``ToolUseEnv``, 10 Hz, hea
 per-motion judge), ``ik`` + ``expert`` (scripted demonstrator, ``run_episode``), ``camera``
 (projection to normalised image coordinates); ``dataset``/``collect``/``viewer`` for data.
 """
+
+import os as _os
+
+# Headless rendering unless the user chose a backend: every dava entry point that renders
+# (dava-collect, dava-view, dava-eval, dava-train) imports this package before MuJoCo, and
+# without a display MuJoCo's default (GLFW) dies with a traceback. DESIGN: MUJOCO_GL=egl.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+if _os.environ["MUJOCO_GL"] == "egl":
+    _os.environ.setdefault("PYOPENGL_PLATFORM", "egl")

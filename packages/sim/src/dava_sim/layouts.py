@@ -112,10 +112,14 @@ class Layout:
         return tuple(t.name for t in self.tools)
 
 
-def save_layouts(path: str | Path, layouts: list[Layout]) -> None:
-    """Write ``layouts`` to ``.yaml``/``.yml``/``.json`` (chosen by suffix)."""
+def save_layouts(path: str | Path, layouts: list[Layout], motion: str | None = None) -> None:
+    """Write ``layouts`` to ``.yaml``/``.yml``/``.json`` (chosen by suffix); ``motion``, when
+    given, is recorded so that ``dava-eval --layouts FILE`` evaluates the file for it."""
     path = Path(path)
-    records = {"layouts": [lay.to_dict() for lay in layouts]}
+    if motion is not None and motion not in MOTIONS:
+        raise LayoutError(f"unknown motion {motion!r}; valid motions: {', '.join(MOTIONS)}")
+    records: dict[str, Any] = {} if motion is None else {"motion": motion}
+    records["layouts"] = [lay.to_dict() for lay in layouts]
     if path.suffix in (".yaml", ".yml"):
         path.write_text(yaml.safe_dump(records, sort_keys=False))
     elif path.suffix == ".json":
@@ -126,6 +130,11 @@ def save_layouts(path: str | Path, layouts: list[Layout]) -> None:
 
 def load_layouts(path: str | Path) -> list[Layout]:
     """Read a layout file written by :func:`save_layouts` (a list or ``{layouts: [...]}``)."""
+    return load_layout_set(path)[0]
+
+
+def load_layout_set(path: str | Path) -> tuple[list[Layout], str | None]:
+    """A layout file's layouts and the motion it records (None when it records none)."""
     path = Path(path)
     text = path.read_text()
     if path.suffix in (".yaml", ".yml"):
@@ -134,7 +143,12 @@ def load_layouts(path: str | Path) -> list[Layout]:
         data = json.loads(text)
     else:
         raise ValueError(f"layout file {path}: use .yaml, .yml or .json")
+    motion = None
     if isinstance(data, dict):
+        motion = data.get("motion")
+        if motion is not None and motion not in MOTIONS:
+            raise LayoutError(f"layout file {path}: unknown motion {motion!r}; valid motions: "
+                              f"{', '.join(MOTIONS)}")
         data = data.get("layouts")
     if not isinstance(data, list):
         raise LayoutError(f"layout file {path}: expected a list of layouts")
@@ -144,7 +158,7 @@ def load_layouts(path: str | Path) -> list[Layout]:
             validate_layout(lay)
         except LayoutError as exc:
             raise LayoutError(f"layout file {path}, layout {i}: {exc}") from exc
-    return layouts
+    return layouts, motion
 
 
 def _footprint_corners(t: ToolPlacement) -> np.ndarray:
@@ -353,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
                 lay.events.append(RelocateEvent(a.relocate_at, x, y))
                 validate_layout(lay)
         a.out.parent.mkdir(parents=True, exist_ok=True)
-        save_layouts(a.out, layouts)
+        save_layouts(a.out, layouts, motion=a.motion)
     except ValueError as exc:  # LayoutError included
         print(f"dava-layouts: error: {exc}", file=sys.stderr)
         return 2
