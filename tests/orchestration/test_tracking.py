@@ -164,3 +164,28 @@ def test_silent_server_times_out() -> None:
 def test_plain_file_store_is_refused(tmp_path: Path) -> None:
     with pytest.raises(tr.TrackingError, match="sqlite"):
         tr.check_tracking_uri(str(tmp_path / "mlruns"))
+
+
+@pytest.mark.parametrize("multirun", [False, True])
+def test_dava_train_with_a_dead_server_prints_one_error_line(multirun: bool,
+                                                             tmp_path: Path) -> None:
+    """Like every other bad input: one `dava-train: error:` line, status 2, no traceback."""
+    import os
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"http://127.0.0.1:{port}",
+           "DAVA_HOME": str(tmp_path)}
+    bin_dir = Path(sys.executable).parent
+    args = ["--multirun", "seed=0,1"] if multirun else []
+    proc = subprocess.run([str(bin_dir / "dava-train"), *args, "experiment=smoke",
+                           f"hydra.run.dir={tmp_path}/run", f"hydra.sweep.dir={tmp_path}/sweep"],
+                          env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("dava-train: error: MLflow tracking server") and \
+        f":{port} is unreachable" in lines[0]

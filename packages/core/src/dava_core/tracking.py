@@ -18,6 +18,7 @@ import json
 import os
 import random
 import subprocess
+import sys
 import time
 import traceback
 import urllib.error
@@ -501,8 +502,15 @@ class InitTrackingCallback(_HydraCallback):  # type: ignore[misc,valid-type]
     before parallel jobs race to create the sqlite tables and the experiment."""
 
     def _init(self, config: Any) -> None:
-        client = connect(config.tracking.uri, timeout_s=float(config.tracking.check_timeout_s))
-        get_or_create_experiment(client, str(config.tracking.experiment))
+        try:
+            client = connect(config.tracking.uri,
+                             timeout_s=float(config.tracking.check_timeout_s))
+            get_or_create_experiment(client, str(config.tracking.experiment))
+        except TrackingError as exc:
+            # Hydra turns a callback's exception into a warning and goes on to the job, which
+            # then dies in a traceback: stop here, with the one line every bad input gets.
+            print(f"dava-train: error: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
 
     def on_run_start(self, config: Any, **kwargs: Any) -> None:
         self._init(config)

@@ -123,7 +123,13 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
 
         checksum = array_checksum(cfg.data.path)
 
-    client = tr.connect(cfg.tracking.uri, timeout_s=float(cfg.tracking.check_timeout_s))
+    try:
+        client = tr.connect(cfg.tracking.uri, timeout_s=float(cfg.tracking.check_timeout_s))
+    except tr.TrackingError as exc:  # the server went down after the launcher's check
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        if _multirun():
+            raise  # Hydra records the job failed and runs the others
+        raise SystemExit(2) from None
     cell = tr.open_cell(client, str(cfg.tracking.experiment), model=name, seed=seed, cfg=cfg,
                         preset=str(cfg.preset), sweep=cfg.sweep_name, dataset_checksum=checksum,
                         skip_finished=bool(cfg.tracking.skip_finished),
