@@ -105,3 +105,15 @@ def test_viewer_sheet_and_video(two_same_seed: tuple[Path, Path], tmp_path: Path
     assert total_ms == pytest.approx(ep.length * 100, abs=ep.length)
     assert view_main([str(two_same_seed[0]), "--episode", "train/ep_0099",
                       "--video", str(tmp_path / "x.mp4")]) == 2
+
+
+def test_validation_layouts_do_not_depend_on_the_other_motions() -> None:
+    """A dragging-only dataset validates on the same layouts as the full one's dragging, the
+    layouts the success curve (dava_core.success_curve) evaluates on."""
+    from dava_sim.collect import CollectConfig, _episode_plan
+
+    full = _episode_plan(CollectConfig(out="x.h5", limit=1, val_per_motion=2))["val"]
+    drag = _episode_plan(CollectConfig(out="x.h5", limit=1, val_per_motion=2,
+                                       motions=("dragging",)))["val"]
+    full_drag = [lay.to_dict() for m, lay, _ in full if m == "dragging"]
+    assert [lay.to_dict() for _, lay, _ in drag] == full_drag and len(full_drag) == 2

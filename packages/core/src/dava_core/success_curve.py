@@ -1,9 +1,9 @@
 """The closed-loop success curve: a small rollout evaluation every K training epochs.
 
 Losses say little about whether a model can do the task; this callback runs the model being
-trained closed loop on a few *validation* layouts per motion (the layout sampler of the
-dataset's val split: ``dava_sim.collect.VAL_SEED_OFFSET + 100 * collection seed + motion
-index``, never the evaluation's test layouts) and logs, at step = epoch, into the run's logger::
+trained closed loop on a few *validation* layouts per motion (those of the dataset's val split,
+``dava_sim.collect.val_layout_seed``; never the evaluation's test layouts) and logs, at
+step = epoch, into the run's logger::
 
     val_success/<motion>/rate     successes / trials at this epoch
     val_success/<motion>/count
@@ -19,15 +19,10 @@ from typing import Any
 
 import lightning as L
 import torch
-from dava_sim.collect import VAL_SEED_OFFSET
+from dava_sim.collect import val_layout_seed
 from dava_sim.layouts import MOTIONS, sample_test_layouts
 
 METRIC_PREFIX = "val_success"
-
-
-def val_layout_seed(collection_seed: int, motion: str) -> int:
-    """Seed of the validation layouts of ``motion`` (those of the dataset's val split)."""
-    return VAL_SEED_OFFSET + 100 * int(collection_seed) + MOTIONS.index(motion)
 
 
 def success_curve_metric(motion: str, kind: str = "rate") -> str:

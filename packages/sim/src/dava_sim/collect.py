@@ -37,6 +37,13 @@ _SIM_SOURCES = ("scene.py", "env.py", "expert.py", "ik.py", "layouts.py", "camer
 VAL_SEED_OFFSET = 900_000
 
 
+def val_layout_seed(collection_seed: int, motion: str) -> int:
+    """Seed of the validation layouts of ``motion`` in a dataset collected with
+    ``collection_seed`` (by the motion's place in :data:`MOTIONS`, so that a dataset of a subset
+    of the motions has the same validation layouts for each as the full one)."""
+    return VAL_SEED_OFFSET + 100 * int(collection_seed) + MOTIONS.index(motion)
+
+
 @dataclass(frozen=True)
 class CollectConfig:
     """What to collect. ``image_size`` is the square model image side in pixels."""
@@ -73,11 +80,11 @@ def _episode_plan(cfg: CollectConfig) -> dict[str, list[tuple[str, Layout, int]]
     """(motion, layout, episode seed) for every episode of each split, in a fixed order."""
     rng = np.random.default_rng(cfg.seed)
     train, val = [], []
-    for mi, motion in enumerate(cfg.motions):
+    for motion in cfg.motions:
         layouts = training_layouts(motion, jitter=cfg.jitter, rng=rng)
         for layout in layouts[: cfg.limit or None]:
             train.append((motion, layout, int(rng.integers(2**31))))
-        val_seed = VAL_SEED_OFFSET + 100 * cfg.seed + mi
+        val_seed = val_layout_seed(cfg.seed, motion)
         for layout in sample_test_layouts(motion, cfg.val_per_motion, seed=val_seed):
             val.append((motion, layout, int(rng.integers(2**31))))
     return {"train": train, "val": val}
