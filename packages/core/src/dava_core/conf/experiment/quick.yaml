@@ -1,10 +1,11 @@
 # @package _global_
 # `make table` on a 2-core CPU: all six models + the expert, one seed, in at most 90 minutes.
 # The recipe (docs/models.md, "Training recipe"; every lever measured there): command labels,
-# Adam lr 3e-3 annealed by a cosine to 3e-5, gradient clipping at 1, bf16 autocast (this
-# CPU has AMX-bf16), batches of equal-length episodes, image/joint augmentation, and the
-# closed-loop success curve every 50 epochs (10 trials per motion at validation layouts).
-# 200 epochs are a time budget, not convergence (the paper trains 15000).
+# Adam lr 1.5e-3 annealed by a cosine to 1.5e-5 (3e-3 makes every attention head one-hot on
+# a fixed cell within 20 epochs), gradient clipping at 1, bf16 autocast (this CPU has
+# AMX-bf16), batches of equal-length episodes, image/joint augmentation, the closed-loop
+# success curve every 50 epochs (10 trials per motion at validation layouts) and the attention
+# probe every 10. 250 epochs are a time budget, not convergence (the paper trains 15000).
 preset: quick
 data:
   name: tooluse
@@ -15,8 +16,8 @@ data:
     image_noise: 0.01
     joint_noise: 0.03
 trainer:
-  max_epochs: 200
-  lr: 0.003
+  max_epochs: 250
+  lr: 0.0015
   lr_schedule: cosine
   lr_min_ratio: 0.01
   gradient_clip_val: 1.0
