@@ -13,7 +13,7 @@ export PYOPENGL_PLATFORM ?= egl
 PACKAGES := packages/sim packages/core packages/baselines
 INSTALL_INPUTS := constraints.txt pyproject.toml $(addsuffix /pyproject.toml,$(PACKAGES))
 
-.PHONY: install table test collect lint bench ui clean
+.PHONY: install table roles test collect lint bench ui clean
 
 install: $(STAMP)
 
@@ -52,6 +52,11 @@ table: install
 	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \
 	echo "dava: compare the runs in the MLflow UI: make ui  (then open http://127.0.0.1:$${DAVA_UI_PORT:-5000}, experiment $(TABLE_EXPERIMENT))"; \
 	exit $$status
+
+# Table II (which head follows which target) for the models of the last `make table`.
+roles: install
+	@home="$${DAVA_HOME:-$(CURDIR)}"; \
+	$(BIN)/dava-roles --experiment $(TABLE_EXPERIMENT) --data $(TABLE_DATA) --trials 10
 
 collect: install
 	$(BIN)/dava-collect --out $(DATA)

@@ -139,6 +139,42 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
 
 
 @pytest.mark.slow
+def test_attention_roles_of_the_smoke_models(smoke: dict[str, object], tmp_path: Path) -> None:
+    """dava-roles: Table II for every model with attention, from the runs' checkpoints."""
+    home = Path(str(smoke["home"]))
+
+    def roles(*extra: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([str(BIN / "dava-roles"), "--experiment", EXPERIMENT, *extra],
+                              env=_env(home), cwd=home, capture_output=True, text=True,
+                              timeout=300)
+
+    done = roles("--data", str(home / "data" / "smoke.h5"), "--trials", "1")
+    assert done.returncode == 0, done.stderr[-3000:]
+    frame = pd.read_csv(home / "reports" / EXPERIMENT / "attention_roles.csv")
+    attention_models = sorted(set(dc.SWEEP_MODELS) - {"vanilla_fcn", dc.EXPERT})
+    assert sorted(frame["model"].unique()) == attention_models
+    for (_, source), rows in frame.groupby(["model", "source"]):
+        assert list(rows["head"]) == [0, 1, 2, 3], source
+    assert set(frame["source"]) == {"demonstrations (teacher-forced)",
+                                    "closed loop (test layouts)"}
+    assert set(frame["kind"]) <= {"appearance", "role", "-"}
+    md = (home / "reports" / EXPERIMENT / "attention_roles.md").read_text()
+    assert "role-based heads" in md and "## Provenance" in md
+    # another dataset than the one the runs trained on is refused, naming the fix
+    other = _collect_other(tmp_path)
+    bad = roles("--data", str(other))
+    assert bad.returncode == 2 and bad.stderr.startswith("dava-roles: error:")
+    assert "checksum differs" in bad.stderr and "--data" in bad.stderr
+
+
+def _collect_other(tmp_path: Path) -> Path:
+    from dava_sim.collect import CollectConfig, collect
+
+    return collect(CollectConfig(out=tmp_path / "other.h5", limit=1, val_per_motion=0,
+                                 image_size=32, seed=5, motions=("picking",)), progress=False)
+
+
+@pytest.mark.slow
 def test_rerunning_the_finished_sweep_trains_nothing(smoke: dict[str, object]) -> None:
     home, client = Path(str(smoke["home"])), smoke["client"]
     assert isinstance(client, tr.MlflowClient)

@@ -50,6 +50,7 @@ from dava_sim.expert import EPISODE_LENGTH
 from dava_sim.layouts import MOTIONS, Layout, LayoutError, sample_test_layouts, validate_layout
 from tqdm.auto import tqdm
 
+from dava_core.attention_record import AttentionRecorder
 from dava_core.policy import Policy
 from dava_core.rollout_outcome import OutcomeMonitor
 from dava_core.rollout_video import VIDEO_SIZE, TrialVideo
@@ -293,8 +294,10 @@ def evaluate(
     :func:`default_horizon`. With ``video_dir``, the first ``videos_per_motion`` trials are
     written to ``<video_dir>/<motion>_trial<k>.mp4`` (``horizon + 1`` frames of
     ``video_size``^2, attention points from ``info["coords"]`` (B,N,2)). With
-    ``record_states``, every ``info`` key starting with ``state/`` is saved to that
-    compressed ``.npz`` as (trials, horizon, ...) arrays, with ``layout_index`` (trials,).
+    ``record_states``, every ``info`` key starting with ``state/`` and the attention record
+    (:mod:`dava_core.attention_record`: head coordinates, targets' projections, motion
+    segment) are saved to that compressed ``.npz`` as (trials, horizon, ...) arrays, with
+    ``layout_index`` (trials,).
 
     Raises :class:`LayoutError` / ``ValueError`` / ``TypeError`` on bad layouts, motion,
     horizon or policy before any trial runs.
@@ -371,6 +374,7 @@ def _run_batch(policy: Policy, envs: list[ToolUseEnv], idx: list[int], motion: s
     recorders = {j: TrialVideo(vdir / f"{motion}_trial{i:03d}.mp4", video_size)
                  for j, i in enumerate(idx) if vdir is not None and i < n_videos}
     step_states: dict[str, list[np.ndarray]] = {}
+    record = AttentionRecorder(b) if want_states else None
 
     def render_images() -> None:
         if needs_images:
@@ -392,7 +396,8 @@ def _run_batch(policy: Policy, envs: list[ToolUseEnv], idx: list[int], motion: s
         for j, rec in recorders.items():
             rec.add(envs[j].render(video_size, video_size),
                     None if coords is None else np.asarray(coords)[j])
-        if want_states:
+        if record is not None:
+            record.add(envs, info)
             for k, v in info.items():
                 if k.startswith(STATE_PREFIX):
                     step_states.setdefault(k, []).append(np.asarray(v).copy())
@@ -416,6 +421,8 @@ def _run_batch(policy: Policy, envs: list[ToolUseEnv], idx: list[int], motion: s
                                  o.failure_reason))
         names[j] = str(videos[-1])
     states = {k: np.stack(v, axis=1) for k, v in step_states.items()}  # (B, T, ...)
+    if record is not None:
+        states.update(record.arrays())
     return (outcomes, list(envs), names), videos, states
 
 
