@@ -13,7 +13,7 @@ export PYOPENGL_PLATFORM ?= egl
 PACKAGES := packages/sim packages/core packages/baselines
 INSTALL_INPUTS := constraints.txt pyproject.toml $(addsuffix /pyproject.toml,$(PACKAGES))
 
-.PHONY: install table roles test collect lint bench ui clean
+.PHONY: install table analysis test collect lint bench ui clean
 
 install: $(STAMP)
 
@@ -53,10 +53,13 @@ table: install
 	echo "dava: compare the runs in the MLflow UI: make ui  (then open http://127.0.0.1:$${DAVA_UI_PORT:-5000}, experiment $(TABLE_EXPERIMENT))"; \
 	exit $$status
 
-# Table II (which head follows which target) for the models of the last `make table`.
-roles: install
+# Table II (which head follows which target) and the LSTM-state PCA (Fig. 9) for the models of
+# the last `make table`.
+analysis: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
-	$(BIN)/dava-roles --experiment $(TABLE_EXPERIMENT) --data $(TABLE_DATA) --trials 10
+	$(BIN)/dava-roles --experiment $(TABLE_EXPERIMENT) --data $(TABLE_DATA) --trials 10 || exit $$?; \
+	run=$$($(BIN)/python -c "from dava_core.lstm_pca import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
+	$(BIN)/dava-pca --run-id $$run --out "$$home/reports/$(TABLE_EXPERIMENT)/lstm_pca.png"
 
 collect: install
 	$(BIN)/dava-collect --out $(DATA)
