@@ -36,15 +36,3 @@ def migrated_mlflow_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     db = tmp_path_factory.mktemp("mlflow_template") / "mlflow.db"
     connect(f"sqlite:///{db}")
     return db
-
-
-@pytest.fixture
-def all_cores():
-    """For a test that trains in-process and alone (the blob checks): every core's intra-op
-    thread, not the suite's one (no subprocess competes with it; ~1.7x faster on 2 cores)."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(max(1, min(os.cpu_count() or 1, 4)))
-    yield
-    torch.set_num_threads(before)

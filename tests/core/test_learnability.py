@@ -11,7 +11,7 @@ from dava_core.learnability import blob_batch, blob_check
 
 @pytest.mark.parametrize("variant", ["active_layered", "passive_layered", "active_single",
                                      "passive_single"])
-def test_attention_finds_the_blob(variant: str, all_cores: None) -> None:
+def test_attention_finds_the_blob(variant: str) -> None:
     r = blob_check(variant)
     # measured 0.006 (single) to 0.07 (passive layered, which reads coordinates 2 steps late)
     assert r.pos_err < 0.1, f"{variant}: position error {r.pos_err:.3f} (mean guess ~0.2)"
@@ -21,7 +21,7 @@ def test_attention_finds_the_blob(variant: str, all_cores: None) -> None:
     assert r.heads_spread is not None and r.heads_spread > 0.1, "heads identical"
 
 
-def test_the_printed_temperature_and_dead_queries_do_not_find_it(all_cores: None) -> None:
+def test_the_printed_temperature_and_dead_queries_do_not_find_it() -> None:
     """The recipe the paper leaves open matters: the first build's settings fail the check."""
     r = blob_check("active_layered",
                    model={"attention_temperature": None, "query_init_std": 0.0})
