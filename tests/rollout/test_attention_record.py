@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
-from dava_core.attention_record import AFTER_RELEASE, BEFORE_GRASP, HOLDING, motion_types
+from dava_core.attention_record import (
+    AFTER_RELEASE,
+    BEFORE_GRASP,
+    HOLDING,
+    motion_types,
+    record_trials,
+)
 from dava_core.attention_roles import assign_roles
 from dava_core.expert_policy import ExpertPolicy
 from dava_core.rollout import evaluate, protocol_layouts
-from dava_sim.dataset import Episode
 
 
 class LooksAtTheObject:
@@ -36,14 +41,7 @@ def test_record_holds_coords_targets_and_segments(tmp_path) -> None:
                                atol=1e-6)
     assert (rec["scene/segment"] == BEFORE_GRASP).all()  # standing still grasps nothing
     # Table II from the record: head 0 follows the object, head 1 nothing
-    eps = [Episode(motion="picking", image=np.zeros((6, 1, 1, 3), np.uint8),
-                   joint=np.zeros((6, 8), np.float32), action=np.zeros((6, 8), np.float32),
-                   phase=np.zeros(6, np.int8), layout={}, seed=0,
-                   privileged={k[len("scene/"):]: rec[k][i] for k in rec.files
-                               if k.startswith("scene/") and k.endswith("_uv")})
-           for i in range(2)]
-    table = assign_roles(list(rec["attention/coords"]), eps,
-                         [motion_types("picking", s) for s in rec["scene/segment"]])
+    table = assign_roles(*record_trials(rec, "picking"))
     assert table.roles[0]["picking"].target == "object"
     assert table.roles[1]["picking"].target == "none"
 

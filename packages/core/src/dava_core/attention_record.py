@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from dava_sim.dataset import Episode
 from dava_sim.env import PRIVILEGED_KEYS, ToolUseEnv
 
 from dava_core.rollout_outcome import BOTH_FINGERS, tool_finger_contacts
@@ -40,9 +41,11 @@ class AttentionRecorder:
         coords = info.get("coords") if isinstance(info, Mapping) else None
         if coords is not None:
             self.steps.setdefault("attention/coords", []).append(np.asarray(coords).copy())
-        for key in PRIVILEGED_KEYS:
-            uv = np.stack([env.project(env.privileged()[key][None])[0] for env in envs])
-            self.steps.setdefault(f"scene/{key}_uv", []).append(uv.astype(np.float32))
+        # one privileged read and one projection per env, all targets at once
+        uv = np.stack([env.project(np.stack([p[k] for k in PRIVILEGED_KEYS]))
+                       for env in envs for p in (env.privileged(),)])  # (B, K, 2)
+        for i, key in enumerate(PRIVILEGED_KEYS):
+            self.steps.setdefault(f"scene/{key}_uv", []).append(uv[:, i].astype(np.float32))
         seg = np.zeros(len(envs), np.int8)
         for j, env in enumerate(envs):
             holding = bool(env.layout.tools) and tool_finger_contacts(env) >= BOTH_FINGERS
@@ -53,6 +56,27 @@ class AttentionRecorder:
     def arrays(self) -> dict[str, np.ndarray]:
         """``{key: (B, T, ...)}``."""
         return {k: np.stack(v, axis=1) for k, v in self.steps.items()}
+
+
+def record_trials(rec: Mapping[str, np.ndarray], motion: str
+                  ) -> tuple[list[np.ndarray], list[Episode], list[np.ndarray]]:
+    """A saved record of ``motion`` trials -> per trial (head coordinates ``(T, N, 2)``, an
+    :class:`Episode` carrying only the targets' projections, motion types ``(T,)``): the
+    inputs of :func:`dava_core.attention_roles.assign_roles`."""
+    seg = np.asarray(rec["scene/segment"])
+    uv = {k[len("scene/"):]: np.asarray(rec[k]) for k in rec
+          if k.startswith("scene/") and k.endswith("_uv")}
+    coords, eps, types = [], [], []
+    for i in range(seg.shape[0]):
+        t = seg.shape[1]
+        coords.append(np.asarray(rec["attention/coords"])[i])
+        eps.append(Episode(motion=motion, image=np.zeros((t, 1, 1, 3), np.uint8),
+                           joint=np.zeros((t, 1), np.float32),
+                           action=np.zeros((t, 1), np.float32), phase=np.zeros(t, np.int8),
+                           privileged={k: v[i] for k, v in uv.items()}, layout={}, seed=0,
+                           name=f"{motion}_trial{i}"))
+        types.append(motion_types(motion, seg[i]))
+    return coords, eps, types
 
 
 def motion_types(motion: str, segment: np.ndarray) -> np.ndarray:

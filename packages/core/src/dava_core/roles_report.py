@@ -42,10 +42,9 @@ def closed_loop_record(policy: object, trials: int, seed: int, out: Path
     """Closed-loop trials of every motion with the attention record: (coords per trial,
     pseudo-episodes carrying the targets' projections, motion types per trial)."""
     import numpy as np
-    from dava_sim.dataset import Episode
     from dava_sim.layouts import MOTIONS
 
-    from dava_core.attention_record import motion_types
+    from dava_core.attention_record import record_trials
     from dava_core.rollout import default_horizon, evaluate, protocol_layouts
 
     coords, eps, types = [], [], []
@@ -54,18 +53,11 @@ def closed_loop_record(policy: object, trials: int, seed: int, out: Path
         path = out / f"record_{motion}.npz"
         evaluate(policy, layouts[motion], motion, horizon=default_horizon(motion),
                  batch_size=trials, record_states=path, progress=False)
-        rec = np.load(path)
-        uv = {k[len("scene/"):]: rec[k] for k in rec.files
-              if k.startswith("scene/") and k.endswith("_uv")}
-        for i in range(rec["scene/segment"].shape[0]):
-            t = rec["scene/segment"].shape[1]
-            coords.append(rec["attention/coords"][i])
-            eps.append(Episode(motion=motion, image=np.zeros((t, 1, 1, 3), np.uint8),
-                               joint=np.zeros((t, 1), np.float32),
-                               action=np.zeros((t, 1), np.float32), phase=np.zeros(t, np.int8),
-                               privileged={k: v[i] for k, v in uv.items()}, layout={},
-                               seed=seed, name=f"{motion}_trial{i}"))
-            types.append(motion_types(motion, rec["scene/segment"][i]))
+        with np.load(path) as rec:
+            c, e, m = record_trials(rec, motion)
+        coords += c
+        eps += e
+        types += m
     return coords, eps, types
 
 
