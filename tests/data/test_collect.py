@@ -63,7 +63,8 @@ def test_expert_failure_leaves_no_partial_file(tmp_path: Path, monkeypatch) -> N
 @pytest.mark.parametrize(
     "field,value,match",
     [("image_size", 4, "image_size"), ("motions", ("juggling",), "juggling"),
-     ("jitter", -1.0, "jitter"), ("out", Path("x.txt"), ".h5"), ("limit", 13, "limit")],
+     ("jitter", -1.0, "jitter"), ("out", Path("x.txt"), ".h5"), ("limit", 13, "limit"),
+     ("action_noise", 0.5, "action_noise"), ("demos_per_layout", 0, "demos_per_layout")],
 )
 def test_bad_config_is_refused_before_work(tmp_path: Path, field: str, value, match: str) -> None:
     cfg = CollectConfig(**{"out": tmp_path / "d.h5", field: value})
@@ -115,5 +116,34 @@ def test_validation_layouts_do_not_depend_on_the_other_motions() -> None:
     full = _episode_plan(CollectConfig(out="x.h5", limit=1, val_per_motion=2))["val"]
     drag = _episode_plan(CollectConfig(out="x.h5", limit=1, val_per_motion=2,
                                        motions=("dragging",)))["val"]
-    full_drag = [lay.to_dict() for m, lay, _ in full if m == "dragging"]
-    assert [lay.to_dict() for _, lay, _ in drag] == full_drag and len(full_drag) == 2
+    full_drag = [lay.to_dict() for m, lay, *_ in full if m == "dragging"]
+    assert [lay.to_dict() for _, lay, *_ in drag] == full_drag and len(full_drag) == 2
+
+
+def test_perturbed_demos_per_layout(tmp_path: Path) -> None:
+    """--demos-per-layout 2 --action-noise: twice the train episodes, each at its own jittered
+    place, labels = the plan (the executed, perturbed command is not recorded); validation
+    episodes stay clean; the same config gives the same file."""
+    cfg = CollectConfig(out=tmp_path / "n.h5", image_size=32, motions=("picking",), limit=2,
+                        val_per_motion=1, demos_per_layout=2, action_noise=0.05)
+    path = collect(cfg, progress=False)
+    ds = read_dataset(path)
+    train = ds.splits["train"]
+    assert len(train) == 4 and len(ds.splits["val"]) == 1
+    places = {(round(e.layout["object_x"], 4), round(e.layout["object_y"], 4)) for e in train}
+    assert len(places) == 4
+    assert all(e.success for e in train)
+    assert ds.attrs["config"]["action_noise"] == 0.05
+    # observed joints lag the command by the servo only, unless the command was perturbed:
+    # the perturbed demos leave their labels by more than the clean validation demo does
+    lag = [np.abs(e.joint[1:, :7] - e.action[:-1, :7]).max() for e in train]
+    clean_lag = np.abs(ds.splits["val"][0].joint[1:, :7] - ds.splits["val"][0].action[:-1, :7]).max()
+    assert min(lag) > clean_lag, (lag, clean_lag)
+    again = collect(dataclasses_replace(cfg, out=tmp_path / "m.h5"), progress=False)
+    assert array_checksum(path) == array_checksum(again)
+
+
+def dataclasses_replace(cfg: CollectConfig, **kw) -> CollectConfig:
+    import dataclasses
+
+    return dataclasses.replace(cfg, **kw)

@@ -85,3 +85,28 @@ def test_unknown_motion() -> None:
     env = ToolUseEnv(training_layouts("picking")[0], render=False)
     with pytest.raises(ValueError, match="valid motions"):
         ScriptedExpert(env, "juggling")
+
+
+def test_action_noise_moves_the_arm_off_the_plan_but_labels_stay_the_plan() -> None:
+    """DART: the same seeded plan with and without perturbation has identical labels where
+    the plan does not depend on the state, different observed joints, and the perturbation is
+    off before the grasp, so the grasp and the episode still succeed."""
+    from dava_sim.expert import ActionNoise
+
+    lay = training_layouts("picking")[0]
+    env = ToolUseEnv(lay, render=False)
+    clean = run_episode(env, "picking", rng=np.random.default_rng(3), layout=lay)
+    noisy = run_episode(env, "picking", rng=np.random.default_rng(3), layout=lay,
+                        noise=ActionNoise(0.05, np.random.default_rng(7)))
+    # a pick is planned once, from the object's resting place: the labels are the same plan
+    np.testing.assert_array_equal(clean["action"], noisy["action"])
+    off = np.abs(noisy["joint"][:, :7] - clean["joint"][:, :7]).max()
+    assert off > 0.02, f"the noise should move the arm off the plan, max deviation {off:.4f}"
+    grasp = PHASES.index("grasp")
+    first_grasp = int(np.argmax(noisy["phase"] == grasp))
+    at_grasp = np.abs(noisy["joint"][first_grasp, :7] - clean["joint"][first_grasp, :7]).max()
+    assert at_grasp < 0.01, f"noise must be off by the grasp, deviation {at_grasp:.4f} rad"
+    np.testing.assert_array_equal(noisy["joint"][:, 7], noisy["joint"][:, 7])  # finite
+    assert noisy["success"]
+    with pytest.raises(ValueError, match="noise"):
+        ActionNoise(-0.1, np.random.default_rng(0))

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from .dataset import DatasetError, Episode, read_attrs, write_dataset
 from .env import CONTROL_DT, PHYSICS_DT, PRIVILEGED_KEYS, ToolUseEnv
-from .expert import PHASES, run_episode
+from .expert import PHASES, ActionNoise, run_episode
 from .layouts import MOTIONS, Layout, sample_test_layouts, training_layouts
 
 # The modules whose code determines a dataset's content.
@@ -58,7 +58,14 @@ class CollectConfig:
     val_per_motion: int = 2
     motions: tuple[str, ...] = MOTIONS
     require_success: bool = True  # an expert failure aborts (no partial file is left)
-    limit: int = 0  # train episodes per motion, 0 = all 12 (smaller only for smoke tests)
+    limit: int = 0  # train layouts per motion, 0 = all 12 (smaller only for smoke tests)
+    # demonstrations per training layout, each at its own jittered position (2: 24 per motion)
+    demos_per_layout: int = 1
+    # [rad] std of the smooth offset added to the executed arm command of training episodes
+    # (DART; dava_sim.expert.ActionNoise): the labels stay the plan, so the data shows how to
+    # return to it. 0 = clean demonstrations. Validation episodes are always clean.
+    action_noise: float = 0.0
+    noise_retries: int = 4  # a perturbed demo the expert fails is redone with new noise
 
     def validate(self) -> None:
         if self.image_size < 16 or self.image_size > 512:
@@ -67,6 +74,10 @@ class CollectConfig:
             raise ValueError(f"jitter={self.jitter}: use 0..0.03 m (default 0.02)")
         if not 0 <= self.limit <= 12:
             raise ValueError(f"limit={self.limit}: use 0 (all 12 training layouts) to 12")
+        if not 1 <= self.demos_per_layout <= 8:
+            raise ValueError(f"demos_per_layout={self.demos_per_layout}: use 1..8")
+        if not 0.0 <= self.action_noise <= 0.2:
+            raise ValueError(f"action_noise={self.action_noise}: use 0..0.2 rad (0 = clean)")
         if self.val_per_motion < 0:
             raise ValueError(f"val_per_motion={self.val_per_motion}: must be >= 0")
         unknown = [m for m in self.motions if m not in MOTIONS]
@@ -76,28 +87,46 @@ class CollectConfig:
             raise ValueError(f"out={self.out}: the dataset file must end in .h5 or .hdf5")
 
 
-def _episode_plan(cfg: CollectConfig) -> dict[str, list[tuple[str, Layout, int]]]:
-    """(motion, layout, episode seed) for every episode of each split, in a fixed order."""
+def _episode_plan(cfg: CollectConfig) -> dict[str, list[tuple[str, Layout, int, float]]]:
+    """(motion, layout, episode seed, action noise) for every episode of each split, in a
+    fixed order."""
     rng = np.random.default_rng(cfg.seed)
     train, val = [], []
     for motion in cfg.motions:
-        layouts = training_layouts(motion, jitter=cfg.jitter, rng=rng)
-        for layout in layouts[: cfg.limit or None]:
-            train.append((motion, layout, int(rng.integers(2**31))))
+        for _ in range(cfg.demos_per_layout):
+            layouts = training_layouts(motion, jitter=cfg.jitter, rng=rng)
+            for layout in layouts[: cfg.limit or None]:
+                train.append((motion, layout, int(rng.integers(2**31)), cfg.action_noise))
         val_seed = val_layout_seed(cfg.seed, motion)
         for layout in sample_test_layouts(motion, cfg.val_per_motion, seed=val_seed):
-            val.append((motion, layout, int(rng.integers(2**31))))
+            val.append((motion, layout, int(rng.integers(2**31)), 0.0))
     return {"train": train, "val": val}
 
 
-def _run(plan: list[tuple[str, Layout, int]], env: ToolUseEnv, cfg: CollectConfig,
+def _demonstrate(env: ToolUseEnv, motion: str, layout: Layout, ep_seed: int, noise: float,
+                 retries: int) -> dict:
+    """One expert episode; a perturbed one the expert fails is redone with fresh noise (the
+    plan and layout stay), up to ``retries`` times."""
+    for attempt in range(retries + 1 if noise > 0 else 1):
+        perturb = (ActionNoise(noise, np.random.default_rng([ep_seed, attempt]))
+                   if noise > 0 else None)
+        rec = run_episode(env, motion, rng=np.random.default_rng(ep_seed), layout=layout,
+                          noise=perturb)
+        if rec["success"]:
+            break
+    return rec
+
+
+def _run(plan: list[tuple[str, Layout, int, float]], env: ToolUseEnv, cfg: CollectConfig,
          bar: tqdm) -> Iterator[Episode]:
-    for motion, layout, ep_seed in plan:
-        rec = run_episode(env, motion, rng=np.random.default_rng(ep_seed), layout=layout)
+    for motion, layout, ep_seed, noise in plan:
+        rec = _demonstrate(env, motion, layout, ep_seed, noise, cfg.noise_retries)
         if cfg.require_success and not rec["success"]:
+            how = f" with action noise {noise} rad, {cfg.noise_retries + 1} tries" if noise else ""
             raise RuntimeError(
                 f"the scripted expert failed a {motion} episode at layout {layout.to_dict()} "
-                f"(seed {ep_seed}); nothing was written. Re-run with another --seed or report it."
+                f"(seed {ep_seed}{how}); nothing was written. Re-run with another --seed"
+                f"{' or a smaller --action-noise' if noise else ''}, or report it."
             )
         bar.update(1)
         yield Episode(
@@ -185,7 +214,11 @@ def _parse(argv: list[str] | None) -> tuple[CollectConfig, argparse.Namespace]:
     p.add_argument("--val-per-motion", type=int, default=d.val_per_motion)
     p.add_argument("--motions", nargs="+", default=list(d.motions), help=", ".join(MOTIONS))
     p.add_argument("--limit", type=int, default=d.limit,
-                   help="train episodes per motion (0 = all 12)")
+                   help="train layouts per motion (0 = all 12)")
+    p.add_argument("--demos-per-layout", type=int, default=d.demos_per_layout,
+                   help=f"demonstrations per training layout ({d.demos_per_layout})")
+    p.add_argument("--action-noise", type=float, default=d.action_noise,
+                   help=f"DART noise on the executed arm command [rad] ({d.action_noise})")
     p.add_argument("--allow-failures", action="store_true",
                    help="keep episodes the expert failed (flagged success=False)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -194,6 +227,7 @@ def _parse(argv: list[str] | None) -> tuple[CollectConfig, argparse.Namespace]:
     a = p.parse_args(argv)
     return CollectConfig(out=a.out, seed=a.seed, image_size=a.image_size, jitter=a.jitter,
                          val_per_motion=a.val_per_motion, limit=a.limit, motions=tuple(a.motions),
+                         demos_per_layout=a.demos_per_layout, action_noise=a.action_noise,
                          require_success=not a.allow_failures), a
 
 

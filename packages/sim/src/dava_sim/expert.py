@@ -246,9 +246,49 @@ class ScriptedExpert:
         self._hold("neutral", 1)
 
 
+# Phases in which the executed command must be the plan: contact-rich or precise (closing on
+# the object or the handle, carrying, pulling). Action noise fades out before them.
+PRECISE_PHASES = frozenset({"grasp", "lift", "place", "drag", "release"})
+NOISE_LOOKAHEAD = 8  # frames: noise is off this long before a precise phase (servo settles)
+NOISE_CORRELATION = 0.85  # per-step AR(1) factor of the action noise (about 0.7 s at 10 Hz)
+
+
+class ActionNoise:
+    """DART-style perturbation of the executed command (Laskey et al., CoRL 2017).
+
+    The expert's plan stays the label; the arm is driven by ``plan + offset``, where the offset
+    (7 arm joints, rad; the gripper is never perturbed) is a smooth AR(1) process of stationary
+    std ``scale``. The recorded states then leave the plan, and the labels say how to come back
+    to it: the examples a learned policy needs when its own errors push it off the path.
+    ``gate(t)`` in [0, 1] switches it off before and during precise phases.
+    """
+
+    def __init__(self, scale: float, rng: np.random.Generator) -> None:
+        if scale < 0:
+            raise ValueError(f"action noise scale={scale}: must be >= 0 rad")
+        self.scale = float(scale)
+        self.rng = rng
+        self.offset = np.zeros(8)
+
+    def __call__(self, target: np.ndarray, gate: float) -> np.ndarray:
+        a = NOISE_CORRELATION
+        self.offset[:7] = a * self.offset[:7] + np.sqrt(1 - a * a) * self.scale * \
+            self.rng.standard_normal(7)
+        return (target + gate * self.offset).astype(np.float32)
+
+
+def _noise_gate(expert: "ScriptedExpert", frame: int) -> float:
+    """1 when no precise phase is planned within NOISE_LOOKAHEAD frames of ``frame``, else 0."""
+    last = min(frame + NOISE_LOOKAHEAD, len(expert._phases) - 1)
+    ahead = expert._phases[frame:last + 1]
+    return 0.0 if any(p in PRECISE_PHASES for p in ahead) or frame >= expert.length - 1 else 1.0
+
+
 def run_episode(env: ToolUseEnv, motion: str, rng: np.random.Generator | None = None,
-                layout: Any = None) -> dict[str, Any]:
+                layout: Any = None, noise: ActionNoise | None = None) -> dict[str, Any]:
     """Reset ``env`` (optionally to ``layout``) and run the expert for ``motion``.
+
+    ``noise``: perturb the executed command (:class:`ActionNoise`); ``action`` stays the plan.
 
     Returns per-frame arrays (T = 60/60/120): ``image`` (T,H,W,3) uint8, ``joint`` (T,8)
     float32 observed, ``action`` (T,8) float32 target applied after each frame (the last one
@@ -285,7 +325,8 @@ def run_episode(env: ToolUseEnv, motion: str, rng: np.random.Generator | None = 
         target, _ = expert.next_target(t)
         out["action"][t] = target
         if t < T - 1:
-            obs = env.step(target)
+            executed = target if noise is None else noise(target, _noise_gate(expert, t + 1))
+            obs = env.step(executed)
     out["success"] = tracker.success(env)
     out["motion"] = motion
     out["warnings"] = env.warnings()
