@@ -13,7 +13,7 @@ export PYOPENGL_PLATFORM ?= egl
 PACKAGES := packages/sim packages/core packages/baselines
 INSTALL_INPUTS := constraints.txt pyproject.toml $(addsuffix /pyproject.toml,$(PACKAGES))
 
-.PHONY: install table analysis test collect lint bench ui clean
+.PHONY: install table analysis test collect lint bench ui tune-ui clean
 
 install: $(STAMP)
 
@@ -58,7 +58,7 @@ table: install
 analysis: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
 	$(BIN)/dava-roles --experiment $(TABLE_EXPERIMENT) --data $(TABLE_DATA) --trials 10 || exit $$?; \
-	run=$$($(BIN)/python -c "from dava_core.lstm_pca import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
+	run=$$($(BIN)/python -c "from dava_core.analysis.lstm_pca import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
 	$(BIN)/dava-pca --run-id $$run --out "$$home/reports/$(TABLE_EXPERIMENT)/lstm_pca.png"
 
 collect: install
@@ -74,6 +74,16 @@ bench: install
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 # MLflow UI on the default backend (sqlite under the repo, or $DAVA_HOME); port: DAVA_UI_PORT.
+# optuna-dashboard on a study's storage (history, importances, parallel coordinates), loopback
+# only. STUDY=<name>: optuna/<name>.db; default: the newest study database; port DAVA_TUNE_UI_PORT.
+tune-ui: install
+	@home="$${DAVA_HOME:-$(CURDIR)}"; port="$${DAVA_TUNE_UI_PORT:-8080}"; \
+	db="$(if $(STUDY),$$home/optuna/$(STUDY).db,$$(ls -t "$$home"/optuna/*.db 2>/dev/null | head -1))"; \
+	if [ -z "$$db" ] || [ ! -f "$$db" ]; then \
+	  echo "dava: no study database $${db:-under $$home/optuna/}; run dava-tune first (e.g. dava-tune smoke), or give STUDY=<name>" >&2; exit 2; fi; \
+	echo "dava: Optuna dashboard at http://127.0.0.1:$$port (storage sqlite:///$$db); Ctrl-C stops it"; \
+	exec $(BIN)/optuna-dashboard --host 127.0.0.1 --port "$$port" "sqlite:///$$db"
+
 ui: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; port="$${DAVA_UI_PORT:-5000}"; \
 	mkdir -p "$$home/mlruns/artifacts"; \

@@ -21,7 +21,8 @@ import time
 
 import numpy as np
 import torch
-from dava_core.registry import available_models, build_module
+from dava_core.evaluation.policy import ModelPolicy
+from dava_core.models.registry import available_models, build_module
 
 BATCH, STEPS, SIZE, JOINTS = 5, 120, 64, 8
 BASELINES = ("vanilla_fcn", "fcn_attention")
@@ -34,7 +35,8 @@ def build(name: str, device: str) -> torch.nn.Module:
 
 
 def synthetic_batch(device: str) -> dict[str, torch.Tensor]:
-    """A dava_core.data-shaped batch: images (B,T,3,H,W) in [0,1], normalised joints, full mask."""
+    """A dava_core.data.datamodule-shaped batch: images (B,T,3,H,W) in [0,1], normalised joints,
+    full mask."""
     g = torch.Generator().manual_seed(0)
     joint = 0.1 + 0.8 * torch.rand(BATCH, STEPS, JOINTS, generator=g)
     batch = {"image": torch.rand(BATCH, STEPS, 3, SIZE, SIZE, generator=g),
@@ -72,7 +74,7 @@ def seconds_per_iteration(module, batch: dict[str, torch.Tensor], iters: int,
 def step_latency_ms(module, device: str, steps: int = 300, warmup: int = 20
                     ) -> tuple[float, float]:
     """(p50, p99) of one closed-loop policy step at batch 1, feeding back its own joints."""
-    policy = module.policy(device)
+    policy = ModelPolicy(module, device)
     policy.reset(1)
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (8, 1, SIZE, SIZE, 3), dtype=np.uint8)

@@ -20,9 +20,10 @@ import time
 
 import numpy as np
 import torch
-from dava_core.data import Collate
-from dava_core.model import VARIANTS
-from dava_core.registry import build_module
+from dava_core.data.datamodule import Collate
+from dava_core.evaluation.policy import ModelPolicy
+from dava_core.models.model import VARIANTS
+from dava_core.models.registry import build_module
 
 B, T, H, W, J = 5, 120, 64, 64, 8
 
@@ -65,7 +66,7 @@ def time_fcns(module, batch, iters: int) -> float:
 
 
 def step_latency(module, n: int = 300) -> tuple[float, float]:
-    policy = module.policy("cpu")
+    policy = ModelPolicy(module, "cpu")
     policy.reset(1)
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (1, H, W, 3), dtype=np.uint8)

@@ -1,5 +1,6 @@
-"""The blob check (dava_core.learnability) for all six models, and for the attention settings
-the paper prints (temperature sqrt(HW), zero initial queries). Prints figures; asserts nothing.
+"""The blob check (dava_core.training.learnability) for all six models, and for the attention
+settings the paper prints (temperature sqrt(HW), zero initial queries). Prints figures; asserts
+nothing.
 
 Per model: position error (image units; predicting the mean ~0.2), distance of the closest
 attention head to the blob, mean distance between heads (0 = identical heads), seconds.
@@ -13,9 +14,9 @@ import argparse
 import time
 
 import dava_baselines  # noqa: F401  (registers the baselines)
-import dava_core.family  # noqa: F401  (registers the four variants)
+import dava_core.models.family  # noqa: F401  (registers the four variants)
 import torch
-from dava_core.learnability import blob_check
+from dava_core.training.learnability import blob_check
 
 CASES = [
     ("active_layered", None),

@@ -22,9 +22,10 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from dava_core.expert_policy import ExpertPolicy  # noqa: E402
-from dava_core.registry import build_module  # noqa: E402
-from dava_core.rollout import EvalResult, evaluate, protocol_layouts, run_protocol  # noqa: E402
+from dava_core.evaluation.expert_policy import ExpertPolicy  # noqa: E402
+from dava_core.evaluation.policy import ModelPolicy
+from dava_core.evaluation.rollout import EvalResult, evaluate, protocol_layouts, run_protocol  # noqa: E402
+from dava_core.models.registry import build_module  # noqa: E402
 
 PARTS = ("render", "policy", "physics")
 
@@ -54,7 +55,7 @@ def main() -> None:
     torch.manual_seed(0)
     print(f"torch threads {torch.get_num_threads()}, load average "
           f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}")
-    policy = build_module("active_layered", joint_dim=8, image_size=[64, 64]).policy("cpu")
+    policy = ModelPolicy(build_module("active_layered", joint_dim=8, image_size=[64, 64]), "cpu")
     layouts = protocol_layouts(1000, 30, ["consecutive"])["consecutive"]
     for b in (1, 30):
         res = evaluate(policy, layouts[:b], "consecutive", horizon=a.steps, batch_size=b,

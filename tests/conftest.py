@@ -31,7 +31,7 @@ def _one_torch_thread():
 def migrated_mlflow_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One sqlite file with MLflow's tables created (migrations take ~2 s per fresh file);
     tests copy it instead of migrating their own."""
-    from dava_core.tracking import connect
+    from dava_core.experiments.tracking import connect
 
     db = tmp_path_factory.mktemp("mlflow_template") / "mlflow.db"
     connect(f"sqlite:///{db}")

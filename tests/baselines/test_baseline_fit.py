@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 import torch
-from dava_core.data import DemoDataModule
-from dava_core.registry import build_module
+from dava_core.data.datamodule import DemoDataModule
+from dava_core.models.registry import build_module
 
 ITERS = 60
 

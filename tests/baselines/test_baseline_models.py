@@ -7,7 +7,7 @@ import pytest
 import torch
 from dava_baselines import FCNAttentionConfig, VanillaFCNConfig
 from dava_baselines.keypoints import gaussian_heatmap, spatial_softmax
-from dava_core.registry import build_module
+from dava_core.models.registry import build_module
 
 B, T, S, J = 2, 5, 16, 8
 NAMES = ["vanilla_fcn", "fcn_attention"]

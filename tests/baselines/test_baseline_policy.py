@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from dava_core.data import DemoDataModule
-from dava_core.policy import ModelPolicy, Policy, load_module, load_policy
-from dava_core.train import fit_model
+from dava_core.data.datamodule import DemoDataModule
+from dava_core.evaluation.policy import ModelPolicy, Policy, load_module, load_policy
+from dava_core.training.train import fit_model
 
 J = 8
 NAMES = ["vanilla_fcn", "fcn_attention"]
@@ -62,7 +62,7 @@ def test_checkpoint_round_trip_through_load_policy(trained) -> None:
 def test_policy_step_in_raw_units_reproduces_teacher_forcing(trained) -> None:
     name, ckpt, data = trained
     module = load_module(ckpt)
-    policy = module.policy("cpu")
+    policy = ModelPolicy(module, "cpu")
     assert isinstance(policy, Policy)
     images, joints = _episode_pair(data)
     policy.reset(2)
@@ -93,7 +93,7 @@ def test_registry_finds_the_baselines_without_importing_them() -> None:
     import subprocess
     import sys
 
-    code = ("import sys; from dava_core.registry import available_models, build_module; "
+    code = ("import sys; from dava_core.models.registry import available_models, build_module; "
             "assert 'dava_baselines' not in sys.modules; "
             "m = build_module('fcn_attention', joint_dim=8); "
             "assert {'vanilla_fcn', 'fcn_attention'} <= set(available_models()); "

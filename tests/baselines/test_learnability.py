@@ -2,7 +2,7 @@
 Vanilla FCN must read its position, so that Table I compares working models."""
 
 import dava_baselines  # noqa: F401  (registers the baselines)
-from dava_core.learnability import blob_check
+from dava_core.training.learnability import blob_check
 
 
 def test_fcn_attention_keypoints_find_the_blob() -> None:

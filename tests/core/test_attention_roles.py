@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from dava_core.attention_roles import assign_roles, demo_motion_types
+from dava_core.analysis.attention_roles import assign_roles, demo_motion_types
 from dava_sim.dataset import Episode
 
 PHASES = ["neutral", "reach", "grasp", "lift", "place", "drag", "release", "return"]

@@ -4,9 +4,14 @@ episodes whose answer is known, and on a real (untrained) model's teacher-forced
 import numpy as np
 import pytest
 import torch
-from dava_core.attention_targets import TARGETS, head_targets, position_r2, teacher_forced_attention
-from dava_core.normalize import Normalizer
-from dava_core.registry import build_module
+from dava_core.analysis.attention_targets import (
+    TARGETS,
+    head_targets,
+    position_r2,
+    teacher_forced_attention,
+)
+from dava_core.data.normalize import Normalizer
+from dava_core.models.registry import build_module
 from dava_sim.dataset import Episode
 
 
@@ -69,8 +74,8 @@ def test_teacher_forced_attention_of_a_real_model() -> None:
 
 def test_probe_callback_logs_every_k_epochs(tmp_path, synth_writer) -> None:
     """The probe inside a real fit: attention/* at the epochs due, on the object it can see."""
-    from dava_core.attention_targets import AttentionProbeCallback
-    from dava_core.train import fit_model
+    from dava_core.analysis.attention_targets import AttentionProbeCallback
+    from dava_core.training.train import fit_model
 
     path = synth_writer(tmp_path, lengths=(6, 6, 6), val_lengths=(6,))
     probe = AttentionProbeCallback(str(path), every_n_epochs=2)

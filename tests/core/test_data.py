@@ -6,8 +6,13 @@ import h5py
 import numpy as np
 import pytest
 import torch
-from dava_core.data import AugmentConfig, DemoDataModule, LengthBucketSampler, augment_batch
-from dava_core.normalize import Normalizer
+from dava_core.data.datamodule import (
+    AugmentConfig,
+    DemoDataModule,
+    LengthBucketSampler,
+    augment_batch,
+)
+from dava_core.data.normalize import Normalizer
 from dava_sim.dataset import DatasetError
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import lightning as L
 import pytest
 import torch
-from dava_core.data import DemoDataModule
-from dava_core.model import VARIANTS
-from dava_core.registry import build_module
+from dava_core.data.datamodule import DemoDataModule
+from dava_core.models.model import VARIANTS
+from dava_core.models.registry import build_module
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def test_variant_fits_two_sequences(name: str, two_sequences) -> None:
 
 
 def test_cosine_schedule_anneals_to_the_final_rate(tmp_path, synth_writer) -> None:
-    from dava_core.train import fit_model
+    from dava_core.training.train import fit_model
 
     path = synth_writer(tmp_path, lengths=(6, 6), val_lengths=())
     rates = []

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dava_core.data import DemoDataModule
-from dava_core.label_oracle import ReplayPolicy, replay_labels
+from dava_core.data.datamodule import DemoDataModule
+from dava_core.evaluation.label_oracle import ReplayPolicy, replay_labels
 from dava_sim.collect import CollectConfig, collect
 
 

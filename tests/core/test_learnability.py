@@ -1,12 +1,12 @@
-"""The blob check (dava_core.learnability): every attention variant must find one bright
+"""The blob check (dava_core.training.learnability): every attention variant must find one bright
 4x4-pixel blob on a 64x64 frame and read its position, in seconds. With the paper's printed
 sqrt(HW) temperature and zero-bias queries the model does not (measured: position error 0.19,
 the mean guess is ~0.2; closest head 0.26 away): the check tells the two apart."""
 
-import dava_core.family  # noqa: F401  (registers the variants)
+import dava_core.models.family  # noqa: F401  (registers the variants)
 import pytest
 import torch
-from dava_core.learnability import blob_batch, blob_check
+from dava_core.training.learnability import blob_batch, blob_check
 
 
 @pytest.mark.parametrize("variant", ["active_layered", "passive_layered", "active_single",

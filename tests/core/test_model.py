@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 import torch
-from dava_core.attention import position_grid
-from dava_core.loss import LossConfig, bidirectional_loss
-from dava_core.model import VARIANTS, ModelConfig, VisuomotorAttentionModel
-from dava_core.predictor import LayeredPredictor, SinglePredictor
+from dava_core.models.attention import position_grid
+from dava_core.models.loss import LossConfig, bidirectional_loss
+from dava_core.models.model import VARIANTS, ModelConfig, VisuomotorAttentionModel
+from dava_core.models.predictor import LayeredPredictor, SinglePredictor
 
 B, T, S, J = 2, 6, 16, 8
 NAMES = list(VARIANTS)

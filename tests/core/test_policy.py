@@ -7,12 +7,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from dava_core.data import DemoDataModule
-from dava_core.lightning_module import SequenceLightningModule
-from dava_core.model import VARIANTS
-from dava_core.policy import CheckpointError, ModelPolicy, Policy, load_module, load_policy
-from dava_core.registry import available_models, build_module, register_model
-from dava_core.train import fit_model
+from dava_core.data.datamodule import DemoDataModule
+from dava_core.evaluation.policy import (
+    CheckpointError,
+    ModelPolicy,
+    Policy,
+    load_module,
+    load_policy,
+)
+from dava_core.models.lightning_module import SequenceLightningModule
+from dava_core.models.model import VARIANTS
+from dava_core.models.registry import available_models, build_module, register_model
+from dava_core.training.train import fit_model
 
 J = 8
 
@@ -169,7 +175,7 @@ def test_subclass_contract_minimal_model() -> None:
     register_model("test_last", LastModule, overwrite=True)
     module = build_module("test_last", joint_dim=J)
     assert module.hparams["model_name"] == "test_last"
-    policy = module.policy()
+    policy = ModelPolicy(module)
     policy.reset(3)
     nxt, info = policy.step(np.zeros((3, 8, 8, 3), np.uint8), np.ones((3, J), np.float32))
     assert nxt.shape == (3, J) and info == {}

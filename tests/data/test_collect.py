@@ -110,7 +110,7 @@ def test_viewer_sheet_and_video(two_same_seed: tuple[Path, Path], tmp_path: Path
 
 def test_validation_layouts_do_not_depend_on_the_other_motions() -> None:
     """A dragging-only dataset validates on the same layouts as the full one's dragging, the
-    layouts the success curve (dava_core.success_curve) evaluates on."""
+    layouts the success curve (dava_core.evaluation.success_curve) evaluates on."""
     from dava_sim.collect import CollectConfig, _episode_plan
 
     full = _episode_plan(CollectConfig(out="x.h5", limit=1, val_per_motion=2))["val"]
@@ -137,7 +137,8 @@ def test_perturbed_demos_per_layout(tmp_path: Path) -> None:
     # observed joints lag the command by the servo only, unless the command was perturbed:
     # the perturbed demos leave their labels by more than the clean validation demo does
     lag = [np.abs(e.joint[1:, :7] - e.action[:-1, :7]).max() for e in train]
-    clean_lag = np.abs(ds.splits["val"][0].joint[1:, :7] - ds.splits["val"][0].action[:-1, :7]).max()
+    val = ds.splits["val"][0]
+    clean_lag = np.abs(val.joint[1:, :7] - val.action[:-1, :7]).max()
     assert min(lag) > clean_lag, (lag, clean_lag)
     again = collect(dataclasses_replace(cfg, out=tmp_path / "m.h5"), progress=False)
     assert array_checksum(path) == array_checksum(again)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dava_core import config as dc
+from dava_core.experiments import config as dc
 from dava_sim.dataset import Episode, write_dataset
 from hydra import compose, initialize_config_dir, initialize_config_module
 from hydra.core.hydra_config import HydraConfig
@@ -76,7 +76,7 @@ def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
 @pytest.mark.parametrize("model", [m for m in dc.MODELS if m != dc.EXPERT])
 def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Path) -> None:
     """The yaml keys are the modules' own field names: every key reaches the module."""
-    from dava_core.registry import build_module
+    from dava_core.models.registry import build_module
 
     cfg = _compose("config", [f"model={model}"], tmp_path)
     arch, loss = dc.module_kwargs(cfg.model)

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from dava_core import config as dc
-from dava_core import tracking as tr
+from dava_core.experiments import cells
+from dava_core.experiments import config as dc
+from dava_core.experiments import tracking as tr
 
 BIN = Path(sys.executable).parent
 SMOKE_TRIALS = 2
@@ -99,7 +100,7 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
 
     exp = client.get_experiment_by_name(EXPERIMENT).experiment_id
     runs = {r.info.run_name: r for r in client.search_runs([exp])}
-    assert sorted(runs) == sorted(tr.run_name(m, 0) for m in dc.SWEEP_MODELS)
+    assert sorted(runs) == sorted(cells.run_name(m, 0) for m in dc.SWEEP_MODELS)
     for name, run in runs.items():
         assert run.info.status == "FINISHED", (name, run.data.tags.get(tr.TAG_ERROR))
         tags, metrics = run.data.tags, run.data.metrics
@@ -113,6 +114,10 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
             # every failed trial is counted under exactly one reason
             failed = sum(v for key, v in metrics.items() if key.startswith(f"failure/{motion}/"))
             assert failed == SMOKE_TRIALS - k
+        # the MLflow UI's Dataset column: the HDF5 file, its checksum as the digest
+        (used,) = run.inputs.dataset_inputs
+        assert used.dataset.name == "smoke" and used.dataset.source_type == "local"
+        assert used.dataset.digest == tags[tr.TAG_DATASET_CHECKSUM][:tr.DATASET_DIGEST_LEN]
         assert run.data.params["model.name"] == run.data.tags[tr.TAG_MODEL]
         assert run.data.params["torch_threads"] == str(dc.threads_per_job(2))
         arts = _artifacts(client, run.info.run_id)
@@ -167,6 +172,40 @@ def test_attention_roles_of_the_smoke_models(smoke: dict[str, object], tmp_path:
     assert "checksum differs" in bad.stderr and "--data" in bad.stderr
 
 
+@pytest.mark.slow
+def test_generalisation_of_the_smoke_models(smoke: dict[str, object], tmp_path: Path) -> None:
+    """dava-generalise: a tracked run per (model, condition) linked to its source run, the
+    table with every model and the expert; a second call reuses the finished results."""
+    home = Path(str(smoke["home"]))
+
+    def generalise() -> subprocess.CompletedProcess[str]:
+        return subprocess.run([str(BIN / "dava-generalise"), "--experiment", EXPERIMENT,
+                               "--trials", "1", "--conditions", "tool:rake", "relocation",
+                               "--quiet"], env=_env(home), cwd=home, capture_output=True,
+                              text=True, timeout=600)
+
+    done = generalise()
+    assert done.returncode == 0, done.stderr[-3000:]
+    frame = pd.read_csv(home / "reports" / EXPERIMENT / "generalisation.csv")
+    assert sorted(frame["model"].unique()) == sorted(dc.SWEEP_MODELS)
+    assert set(frame["condition"]) == {"tool:rake", "relocation"} and set(frame["n"]) == {1}
+    client = smoke["client"]
+    assert isinstance(client, tr.MlflowClient)
+    exp = client.get_experiment_by_name(f"{EXPERIMENT}-generalisation").experiment_id
+    runs = client.search_runs([exp])
+    assert len(runs) == 2 * len(dc.SWEEP_MODELS)
+    sources = {r.info.run_id for r in client.search_runs(
+        [client.get_experiment_by_name(EXPERIMENT).experiment_id])}
+    for run in runs:
+        assert run.info.status == "FINISHED" and run.data.tags["dava.source_run"] in sources
+        assert run.data.metrics["success/dragging/trials"] == 1
+    md = (home / "reports" / EXPERIMENT / "generalisation.md").read_text()
+    assert "relocation after the drag" in md and "Expert" in md and "## Provenance" in md
+    again = generalise()
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert len(client.search_runs([exp])) == 2 * len(dc.SWEEP_MODELS)  # reused, not rerun
+
+
 def _collect_other(tmp_path: Path) -> Path:
     from dava_sim.collect import CollectConfig, collect
 
@@ -182,7 +221,7 @@ def test_rerunning_the_finished_sweep_trains_nothing(smoke: dict[str, object]) -
     assert again.returncode == 0, again.stderr[-3000:]
     sweep_dir = _newest_sweep(home)
     assert sweep_dir != smoke["sweep_dir"]
-    assert _cells(sweep_dir) == {tr.run_name(m, 0): "skip" for m in dc.SWEEP_MODELS}
+    assert _cells(sweep_dir) == {cells.run_name(m, 0): "skip" for m in dc.SWEEP_MODELS}
     assert not list(sweep_dir.glob("*/checkpoints"))
     exp = client.get_experiment_by_name(EXPERIMENT).experiment_id
     assert len(client.search_runs([exp])) == len(dc.SWEEP_MODELS)

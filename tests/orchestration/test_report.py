@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from dava_core import report
-from dava_core import tracking as tr
+from dava_core.experiments import cells, report
+from dava_core.experiments import tracking as tr
 
 # (model, seed) -> successes per motion out of 30
 COUNTS = {
@@ -25,20 +25,20 @@ def _populate(uri: str, experiment: str = "table1-smoke") -> dict[str, str]:
     client = tr.connect(uri)
     ids: dict[str, str] = {}
     for (model, seed), ks in COUNTS.items():
-        cell = tr.open_cell(client, experiment, model=model, seed=seed, cfg={"x": 1},
+        cell = cells.open_cell(client, experiment, model=model, seed=seed, cfg={"x": 1},
                             preset="smoke", sweep="table1", dataset_checksum="d" * 64)
-        with tr.run_guard(client, cell.run_id):
+        with cells.run_guard(client, cell.run_id):
             for epoch in range(5):
                 tr.log_metrics(client, cell.run_id, {tr.VAL_LOSS_JOINT: 1 / (epoch + 1 + seed)},
                                step=epoch)
             tr.log_metrics(client, cell.run_id, tr.success_metrics(
                 {m: (k, 30) for m, k in zip(tr.MOTIONS, ks, strict=True)}))
         ids[f"{model}-s{seed}"] = cell.run_id
-    failed = tr.open_cell(client, experiment, model="passive_single", seed=3, cfg={"x": 1})
+    failed = cells.open_cell(client, experiment, model="passive_single", seed=3, cfg={"x": 1})
     tr.log_metrics(client, failed.run_id, tr.success_metrics({"picking": (30, 30)}))
-    tr.fail_run(client, failed.run_id, RuntimeError("rollout crashed: simulation unstable"))
+    cells.fail_run(client, failed.run_id, RuntimeError("rollout crashed: simulation unstable"))
     ids["failed"] = failed.run_id
-    running = tr.open_cell(client, experiment, model="fcn_attention", seed=0, cfg={"x": 1})
+    running = cells.open_cell(client, experiment, model="fcn_attention", seed=0, cfg={"x": 1})
     ids["running"] = running.run_id
     return ids
 
@@ -103,9 +103,9 @@ def test_report_from_real_runs(tracking_uri: str, tmp_path: Path) -> None:
 def test_newest_finished_run_of_a_cell_wins(tracking_uri: str, tmp_path: Path) -> None:
     client = tr.connect(tracking_uri)
     for k in (3, 7):
-        cell = tr.open_cell(client, "e", model="active_single", seed=0, cfg={"k": k})
+        cell = cells.open_cell(client, "e", model="active_single", seed=0, cfg={"k": k})
         tr.log_metrics(client, cell.run_id, tr.success_metrics({"picking": (k, 30)}))
-        tr.finish_run(client, cell.run_id)
+        cells.finish_run(client, cell.run_id)
     used, excluded = report.select_runs(report.load_runs(client, "e"))
     assert len(used) == 1 and used.iloc[0]["success/picking/count"] == 7
     assert excluded.iloc[0]["reason"].startswith("superseded")

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from dava_core import config as dc
-from dava_core import tracking as tr
+from dava_core.experiments import config as dc
+from dava_core.experiments import tracking as tr
 from hydra import compose, initialize_config_module
 
 

@@ -9,7 +9,8 @@ import time
 from pathlib import Path
 
 import pytest
-from dava_core import tracking as tr
+from dava_core.experiments import cells
+from dava_core.experiments import tracking as tr
 
 CFG = {"model": {"name": "active_layered", "heads": 4}, "seed": 0, "trainer": {"lr": 1e-3},
        "paths": {"root": "/somewhere"}, "tracking": {"uri": None}}
@@ -30,7 +31,7 @@ def test_default_uri_is_sqlite_under_the_repo(monkeypatch: pytest.MonkeyPatch,
 
 def test_cell_new_then_skip_then_resume(tracking_uri: str) -> None:
     client = tr.connect(tracking_uri)
-    cell = tr.open_cell(client, "exp", model="active_layered", seed=0, cfg=CFG, preset="smoke",
+    cell = cells.open_cell(client, "exp", model="active_layered", seed=0, cfg=CFG, preset="smoke",
                         sweep="table1", dataset_checksum="abc")
     assert cell.action == "new"
     run = client.get_run(cell.run_id)
@@ -40,19 +41,19 @@ def test_cell_new_then_skip_then_resume(tracking_uri: str) -> None:
     assert len(run.data.tags[tr.TAG_GIT_COMMIT]) in (40, len("unknown"))
     assert run.data.params["model.heads"] == "4"
     # A job killed mid-training (still RUNNING) is resumed into the same run.
-    again = tr.open_cell(client, "exp", model="active_layered", seed=0, cfg=CFG)
+    again = cells.open_cell(client, "exp", model="active_layered", seed=0, cfg=CFG)
     assert (again.action, again.run_id) == ("resume", cell.run_id)
-    tr.finish_run(client, cell.run_id)
+    cells.finish_run(client, cell.run_id)
     # Paths and tracking settings do not change the cell; the learning rate does.
     moved = {**CFG, "paths": {"root": "/elsewhere"}}
-    assert tr.find_finished_run(client, cell.experiment_id, "active_layered", 0,
+    assert cells.find_finished_run(client, cell.experiment_id, "active_layered", 0,
                                 tr.config_hash(moved)).info.run_id == cell.run_id
-    skip = tr.open_cell(client, "exp", model="active_layered", seed=0, cfg=moved)
+    skip = cells.open_cell(client, "exp", model="active_layered", seed=0, cfg=moved)
     assert (skip.action, skip.run_id) == ("skip", cell.run_id)
-    other = tr.open_cell(client, "exp", model="active_layered", seed=0,
+    other = cells.open_cell(client, "exp", model="active_layered", seed=0,
                          cfg={**CFG, "trainer": {"lr": 1e-4}})
     assert other.action == "new" and other.run_id != cell.run_id
-    assert tr.open_cell(client, "exp", model="active_layered", seed=1, cfg=CFG).action == "new"
+    assert cells.open_cell(client, "exp", model="active_layered", seed=1, cfg=CFG).action == "new"
 
 
 def test_many_and_long_params_are_batched(tracking_uri: str) -> None:
@@ -68,16 +69,16 @@ def test_many_and_long_params_are_batched(tracking_uri: str) -> None:
 
 def test_failed_job_is_marked_and_the_next_is_unaffected(tracking_uri: str) -> None:
     client = tr.connect(tracking_uri)
-    bad = tr.open_cell(client, "exp", model="vanilla_fcn", seed=0, cfg=CFG)
-    with pytest.raises(ValueError), tr.run_guard(client, bad.run_id):
+    bad = cells.open_cell(client, "exp", model="vanilla_fcn", seed=0, cfg=CFG)
+    with pytest.raises(ValueError), cells.run_guard(client, bad.run_id):
         raise ValueError("loss is nan at epoch 3")
     run = client.get_run(bad.run_id)
     assert run.info.status == "FAILED"
     assert run.data.tags[tr.TAG_ERROR].startswith("ValueError: loss is nan at epoch 3")
     # FAILED is not resumed: the rerun gets a fresh run; nothing leaks into it.
-    good = tr.open_cell(client, "exp", model="vanilla_fcn", seed=0, cfg=CFG)
+    good = cells.open_cell(client, "exp", model="vanilla_fcn", seed=0, cfg=CFG)
     assert good.action == "new" and good.run_id != bad.run_id
-    with tr.run_guard(client, good.run_id):
+    with cells.run_guard(client, good.run_id):
         tr.log_metrics(client, good.run_id, {"val/loss_joint": 0.5}, step=1)
     assert client.get_run(good.run_id).info.status == "FINISHED"
     assert tr.TAG_ERROR not in client.get_run(good.run_id).data.tags
@@ -85,14 +86,14 @@ def test_failed_job_is_marked_and_the_next_is_unaffected(tracking_uri: str) -> N
 
 def test_killed_run_resumes_by_id(tracking_uri: str) -> None:
     client = tr.connect(tracking_uri)
-    cell = tr.open_cell(client, "exp", model="passive_single", seed=2, cfg=CFG)
-    with pytest.raises(KeyboardInterrupt), tr.run_guard(client, cell.run_id):
+    cell = cells.open_cell(client, "exp", model="passive_single", seed=2, cfg=CFG)
+    with pytest.raises(KeyboardInterrupt), cells.run_guard(client, cell.run_id):
         raise KeyboardInterrupt
     assert client.get_run(cell.run_id).info.status == "KILLED"
-    assert tr.resume_run(client, cell.run_id).info.status == "RUNNING"
-    tr.finish_run(client, cell.run_id)
+    assert cells.resume_run(client, cell.run_id).info.status == "RUNNING"
+    cells.finish_run(client, cell.run_id)
     with pytest.raises(tr.TrackingError, match="FINISHED"):
-        tr.resume_run(client, cell.run_id)
+        cells.resume_run(client, cell.run_id)
 
 
 def test_success_metric_names() -> None:
@@ -109,8 +110,8 @@ EPOCHS = 10
 
 def _job(uri: str, seed: int) -> None:
     client = tr.connect(uri)
-    cell = tr.open_cell(client, "parallel", model="active_layered", seed=seed, cfg=CFG)
-    with tr.run_guard(client, cell.run_id):
+    cell = cells.open_cell(client, "parallel", model="active_layered", seed=seed, cfg=CFG)
+    with cells.run_guard(client, cell.run_id):
         for epoch in range(EPOCHS):
             tr.log_metrics(client, cell.run_id, {"train/loss": 1.0 / (epoch + 1),
                                                  "val/loss_joint": 2.0 / (epoch + 1)}, step=epoch)

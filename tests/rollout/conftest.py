@@ -59,7 +59,7 @@ def reactive() -> Reactive:
 def tiny_checkpoint(tmp_path_factory) -> Path:
     """A tiny Active+Layered model trained for one epoch on 12 real picking demonstrations
     (32x32 images) written by ``dava-collect``; returns its ``last.ckpt``."""
-    from dava_core.train import fit_model
+    from dava_core.training.train import fit_model
     from dava_sim.collect import CollectConfig, collect
 
     d = tmp_path_factory.mktemp("tiny")

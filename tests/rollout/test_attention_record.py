@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
-from dava_core.attention_record import (
+from dava_core.analysis.attention_roles import assign_roles
+from dava_core.evaluation.attention_record import (
     AFTER_RELEASE,
     BEFORE_GRASP,
     HOLDING,
     motion_types,
     record_trials,
 )
-from dava_core.attention_roles import assign_roles
-from dava_core.expert_policy import ExpertPolicy
-from dava_core.rollout import evaluate, protocol_layouts
+from dava_core.evaluation.expert_policy import ExpertPolicy
+from dava_core.evaluation.rollout import evaluate, protocol_layouts
 
 
 class LooksAtTheObject:

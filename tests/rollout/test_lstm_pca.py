@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from dava_core.lstm_pca import lstm_slices, pca, plot_pca, project_states, record_drags
-from dava_core.policy import ModelPolicy
-from dava_core.registry import build_module
+from dava_core.analysis.lstm_pca import lstm_slices, pca, plot_pca, project_states, record_drags
+from dava_core.evaluation.policy import ModelPolicy
+from dava_core.models.registry import build_module
 
 
 def test_pca_finds_the_direction_of_largest_spread() -> None:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from dava_core.rollout import EvalResult, evaluate, protocol_layouts
+from dava_core.evaluation.policy import ModelPolicy
+from dava_core.evaluation.rollout import EvalResult, evaluate, protocol_layouts
 
 N = 5
 HORIZON = 20
@@ -42,10 +43,10 @@ def test_batched_equals_single_trials(reactive, tmp_path, motion: str) -> None:
 def test_batched_model_policy_equals_single_trials() -> None:
     """An (untrained) Active+Layered network: the batched torch forward is row-exact too."""
     import torch
-    from dava_core.registry import build_module
+    from dava_core.models.registry import build_module
 
     torch.manual_seed(0)
-    policy = build_module("active_layered", joint_dim=8, image_size=[32, 32]).policy("cpu")
+    policy = ModelPolicy(build_module("active_layered", joint_dim=8, image_size=[32, 32]), "cpu")
     layouts = protocol_layouts(4, 3, ["picking"])["picking"]
     kw = dict(horizon=6, progress=False, image_size=(32, 32))
     full = evaluate(policy, layouts, "picking", batch_size=3, **kw)

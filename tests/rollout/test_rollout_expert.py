@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from dava_core.expert_policy import ExpertPolicy
-from dava_core.rollout import EvalResult, evaluate, protocol_layouts, run_protocol
+from dava_core.evaluation.expert_policy import ExpertPolicy
+from dava_core.evaluation.rollout import EvalResult, evaluate, protocol_layouts, run_protocol
 from dava_sim.env import ToolUseEnv
 from dava_sim.expert import EPISODE_LENGTH, run_episode
 from dava_sim.layouts import MOTIONS
@@ -37,7 +37,7 @@ def test_expert_succeeds_29_of_30_per_motion(expert_result) -> None:
 
 
 def test_metrics_and_csv_follow_the_tracking_names(expert_result) -> None:
-    from dava_core.tracking import success_metrics
+    from dava_core.experiments.tracking import success_metrics
 
     result, out = expert_result
     assert result.metrics() == success_metrics(result.counts())
@@ -67,7 +67,7 @@ def test_evaluator_reproduces_the_sims_expert_episode(motion: str) -> None:
 
 
 def test_cli_evaluates_a_layout_file_by_path(tmp_path) -> None:
-    from dava_core.evaluate_cli import main
+    from dava_core.evaluation.evaluate_cli import main
     from dava_sim.layouts import save_layouts
 
     held_out = tmp_path / "held_out.json"

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from dava_core.rollout import run_protocol
+from dava_core.evaluation.rollout import run_protocol
 from dava_sim.layouts import MOTIONS
 
 EXPECTED_REASON = {"picking": "never_grasped", "dragging": "tool_never_grasped",
@@ -20,7 +20,7 @@ def test_stand_still_scores_zero(stand_still, motion: str) -> None:
 
 
 def test_consecutive_needs_the_object_to_start_outside_the_close_range(stand_still) -> None:
-    from dava_core.rollout import evaluate
+    from dava_core.evaluation.rollout import evaluate
     from dava_sim.layouts import sample_test_layouts
 
     close = sample_test_layouts("picking", 1, seed=11)  # object already in the close range
@@ -30,8 +30,8 @@ def test_consecutive_needs_the_object_to_start_outside_the_close_range(stand_sti
 
 def test_opening_the_gripper_after_the_lift_is_a_drop() -> None:
     import numpy as np
-    from dava_core.expert_policy import ExpertPolicy
-    from dava_core.rollout import evaluate, protocol_layouts
+    from dava_core.evaluation.expert_policy import ExpertPolicy
+    from dava_core.evaluation.rollout import evaluate, protocol_layouts
 
     class Clumsy(ExpertPolicy):
         def step(self, image, joint):

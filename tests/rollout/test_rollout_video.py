@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import imageio.v2 as iio
 import numpy as np
-from dava_core.rollout import evaluate, protocol_layouts
-from dava_core.rollout_video import HEAD_COLOURS, outcome_banner, overlay_points
+from dava_core.evaluation.rollout import evaluate, protocol_layouts
+from dava_core.evaluation.rollout_video import HEAD_COLOURS, outcome_banner, overlay_points
 
 
 def test_overlay_draws_each_head_in_its_colour() -> None:
@@ -48,7 +48,8 @@ def test_dava_eval_writes_a_video_without_mujoco_gl_set(tmp_path) -> None:
     env.pop("DISPLAY", None)
     out = tmp_path / "eval"
     proc = subprocess.run(
-        [sys.executable, "-m", "dava_core.evaluate_cli", "--expert", "--motions", "picking",
+        [sys.executable, "-m", "dava_core.evaluation.evaluate_cli", "--expert",
+         "--motions", "picking",
          "--trials", "1", "--batch-size", "1", "--videos", "1", "--horizon", "8",
          "--out", str(out), "--quiet"], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import optuna
 import pytest
-from dava_core import tracking as tr
-from dava_core import tune
+from dava_core.experiments import tracking as tr
+from dava_core.experiments import tune
+from dava_core.experiments.tune import study as tune_study
 
 STUDY = "smoke"
 
@@ -77,7 +78,7 @@ def test_interrupted_study_resumes_to_exactly_three_complete(
         home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # First run: one trial, then Ctrl-C in the middle of the second trial's training.
     calls = {"n": 0}
-    real_fit = tune.fit_from_config
+    real_fit = tune_study.fit_from_config
 
     def fit_then_interrupt(*args: object, **kwargs: object) -> object:
         calls["n"] += 1
@@ -85,7 +86,7 @@ def test_interrupted_study_resumes_to_exactly_three_complete(
             raise KeyboardInterrupt
         return real_fit(*args, **kwargs)
 
-    monkeypatch.setattr(tune, "fit_from_config", fit_then_interrupt)
+    monkeypatch.setattr(tune_study, "fit_from_config", fit_then_interrupt)
     assert tune.run(["smoke"]) == 130
     assert _states(_study(home)) == ["COMPLETE", "FAIL"]
     client = _client()
@@ -98,7 +99,7 @@ def test_interrupted_study_resumes_to_exactly_three_complete(
 
     # Re-run (spelt as in the README): the interrupted trial does not count; the study ends
     # at three complete trials.
-    monkeypatch.setattr(tune, "fit_from_config", real_fit)
+    monkeypatch.setattr(tune_study, "fit_from_config", real_fit)
     assert tune.run(["--config-name", "tune_smoke"]) == 0
     study = _study(home)
     assert _states(study) == ["COMPLETE", "FAIL", "COMPLETE", "COMPLETE"]
@@ -232,7 +233,7 @@ def test_failing_trials_stop_the_process_and_do_not_count(
     def broken(*args: object, **kwargs: object) -> object:
         raise RuntimeError("diverged")
 
-    monkeypatch.setattr(tune, "fit_from_config", broken)
+    monkeypatch.setattr(tune_study, "fit_from_config", broken)
     assert tune.run(["smoke"]) == 1  # max_consecutive_failures (3) in a row
     assert _states(_study(home)) == ["FAIL"] * 3
     _, trials = _runs(_client())

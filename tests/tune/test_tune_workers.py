@@ -11,15 +11,15 @@ import time
 from pathlib import Path
 
 import optuna
-from dava_core import tracking as tr
-from dava_core import tune
+from dava_core.experiments import tracking as tr
+from dava_core.experiments import tune
 
 TOTAL = 4
 
 
 def test_two_workers_share_one_sqlite_study(home: Path) -> None:
     env = {**os.environ, "DAVA_HOME": str(home), "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "dava_core.tune", "smoke", "--n-trials", str(TOTAL)]
+    cmd = [sys.executable, "-m", "dava_core.experiments.tune", "smoke", "--n-trials", str(TOTAL)]
     t0 = time.perf_counter()
     procs = [subprocess.Popen(cmd, env=env, cwd=home, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for _ in range(2)]

@@ -3,11 +3,11 @@
 * ``vanilla_fcn``   - :class:`~dava_baselines.module.VanillaFCNModule` (Ito; Saito)
 * ``fcn_attention`` - :class:`~dava_baselines.module.FCNAttentionModule` (DSAE; SARNN)
 
-``dava_core.registry`` imports this package lazily, so ``build_module("vanilla_fcn", ...)``,
+``dava_core.models.registry`` imports this package lazily, so ``build_module("vanilla_fcn", ...)``,
 ``fit_model`` and ``load_policy`` work without importing it by hand.
 """
 
-from dava_core.registry import register_model
+from dava_core.models.registry import register_model
 
 from dava_baselines.fcn_attention import FCNAttention, FCNAttentionConfig
 from dava_baselines.loss import AttentionLossConfig, VanillaLossConfig

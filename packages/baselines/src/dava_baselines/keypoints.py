@@ -2,7 +2,7 @@
 heatmaps, Ichiwara's SARNN), on dava_core's coordinate convention.
 
 Coordinates are pixel centres in [0, 1] with x = column and y = row
-(:func:`dava_core.attention.position_grid`), the same as the proposed model's ``coords``, so
+(:func:`dava_core.models.attention.position_grid`), the same as the proposed model's ``coords``, so
 rollout videos overlay both the same way.
 
 * :func:`spatial_softmax`: logits ``(..., N, h, w)`` -> maps ``M = softmax(logits / temperature)``
@@ -16,7 +16,7 @@ rollout videos overlay both the same way.
 from __future__ import annotations
 
 import torch
-from dava_core.attention import position_grid
+from dava_core.models.attention import position_grid
 from torch import Tensor
 
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dava_core.loss import masked_mse, next_step_mask
-from dava_core.plain_config import PlainConfig
+from dava_core.models.loss import masked_mse, next_step_mask
+from dava_core.models.plain_config import PlainConfig
 from torch import Tensor
 
 
@@ -46,7 +46,7 @@ def next_step_losses(out: dict[str, Tensor], batch: dict[str, Tensor],
     """``loss`` (weighted) and unweighted ``loss_joint``, ``loss_image`` (, ``loss_coord``).
 
     out: ``joint (B,T,J)``, ``image_pred (B,T,3,H,W)`` (, ``coord_pred``/``coords (B,T,N,2)``);
-    batch: dava_core.data keys ``target`` (commands), ``image``, ``mask``.
+    batch: dava_core.data.datamodule keys ``target`` (commands), ``image``, ``mask``.
     """
     pair = next_step_mask(batch["mask"])
     l_joint = masked_mse(out["joint"], batch["target"], batch["mask"])

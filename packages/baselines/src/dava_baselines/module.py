@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
-from dava_core.lightning_module import SequenceLightningModule
-from dava_core.plain_config import PlainConfig
+from dava_core.models.lightning_module import SequenceLightningModule
+from dava_core.models.plain_config import PlainConfig
 from torch import Tensor, nn
 
 from dava_baselines.fcn_attention import FCNAttention, FCNAttentionConfig

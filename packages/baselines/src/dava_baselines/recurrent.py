@@ -16,8 +16,8 @@ State = tuple[Tensor, Tensor]  # (h, c), each (B, hidden)
 class SequenceLSTM(nn.Module):
     """``x (B, T, input_dim)`` -> hidden states ``(B, T, hidden)``; or one step ``(B, input_dim)``.
 
-    Keras-like initialisation (eipl, dava_core.init): Xavier-uniform input weights, orthogonal
-    recurrent weights, zero biases.
+    Keras-like initialisation (eipl, dava_core.models.init): Xavier-uniform input weights,
+    orthogonal recurrent weights, zero biases.
     """
 
     def __init__(self, input_dim: int, hidden: int) -> None:

@@ -27,8 +27,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
-from dava_core.init import keras_init
-from dava_core.plain_config import PlainConfig
+from dava_core.models.init import keras_init
+from dava_core.models.plain_config import PlainConfig
 from torch import Tensor, nn
 
 from dava_baselines.conv import LEAKY_SLOPE, ConvDecoder, ConvEncoder, check_divisible

@@ -330,6 +330,18 @@ def sample_test_layouts(motion: str, n: int, seed: int, tool: str = TRAINED_TOOL
     return out
 
 
+def add_relocation(layouts: list[Layout], step: int, seed: int) -> list[Layout]:
+    """Give every layout a relocate event: before control ``step`` the resting object is put
+    at a seeded distant, untrained position (the paper's unexpected-situation test, after a
+    drag). Modifies and returns ``layouts``."""
+    rng = np.random.default_rng(seed)
+    for lay in layouts:
+        x, y = _sample_point(rng, DISTANT_RANGE, DISTANT_POSITIONS)
+        lay.events.append(RelocateEvent(step, x, y))
+        validate_layout(lay)
+    return layouts
+
+
 def main(argv: list[str] | None = None) -> int:
     """``dava-layouts``: write a seeded layout set to a file that ``dava-eval --layouts`` reads.
 
@@ -361,11 +373,7 @@ def main(argv: list[str] | None = None) -> int:
         layouts = sample_test_layouts(a.motion, a.n, a.seed, tool=a.tool,
                                       distractors=tuple(a.distractors))
         if a.relocate_at is not None:
-            rng = np.random.default_rng(a.seed + 1)
-            for lay in layouts:
-                x, y = _sample_point(rng, DISTANT_RANGE, DISTANT_POSITIONS)
-                lay.events.append(RelocateEvent(a.relocate_at, x, y))
-                validate_layout(lay)
+            add_relocation(layouts, a.relocate_at, seed=a.seed + 1)
         a.out.parent.mkdir(parents=True, exist_ok=True)
         save_layouts(a.out, layouts, motion=a.motion)
     except ValueError as exc:  # LayoutError included

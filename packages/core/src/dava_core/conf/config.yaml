@@ -1,4 +1,4 @@
-# dava-train's primary config. Every key is typed by dava_core.config.DavaConfig (dava_schema).
+# dava-train's primary config. Every key is typed by dava_core.experiments.config.DavaConfig (dava_schema).
 #   dava-train                                   # quick preset, Active+Layered, seed 0
 #   dava-train experiment=paper model=vanilla_fcn seed=2
 #   dava-train --multirun --config-dir sweeps --config-name table1     # Table I sweep
@@ -30,4 +30,4 @@ hydra:
     # Checks the MLflow store and creates the experiment once, in the launching process,
     # before parallel jobs race to create the sqlite tables.
     init_tracking:
-      _target_: dava_core.tracking.InitTrackingCallback
+      _target_: dava_core.experiments.tracking.InitTrackingCallback

@@ -7,7 +7,7 @@ batch_size: 5
 num_workers: 0
 max_train_episodes: null
 bucket_by_length: true # batches of equal-length episodes: ~30% fewer recurrent steps per epoch
-augment:               # training-time augmentation, 0 = off (dava_core.data.AugmentConfig)
+augment:               # training-time augmentation, 0 = off (dava_core.data.datamodule.AugmentConfig)
   brightness: 0.0      # max shift of a sequence's pixels ([0, 1] units)
   contrast: 0.0        # max relative contrast change about the sequence mean
   image_noise: 0.0     # per-pixel Gaussian std

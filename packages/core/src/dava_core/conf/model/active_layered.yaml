@@ -1,5 +1,5 @@
 # Active query x layered predictor (paper Section III; DESIGN, "The models").
-# Keys = the fields of dava_core.model.ModelConfig and dava_core.loss.LossConfig (the dicts
+# Keys = the fields of dava_core.models.model.ModelConfig and dava_core.models.loss.LossConfig (the dicts
 # build_module takes as model= and loss=); null = the module's default.
 name: active_layered
 query: active          # active: query from h_shared; passive: a learned query per head

@@ -1,0 +1,318 @@
+"""The shared data module: whole demonstration sequences, padded to the longest, with a mask.
+
+A batch is a dict (B episodes, T = longest episode in the batch, J joints, H x W images)::
+
+    image     float32 (B, T, 3, H, W)  in [0, 1] (augmented when training with augmentation)
+    joint     float32 (B, T, J)        clean observed joints min-max scaled into ``joint_range``
+    joint_in  float32 (B, T, J)        joints fed to the model (``joint`` + optional noise)
+    target    float32 (B, T, J)        the command applied after frame t (the dataset's
+                                       ``action``), scaled like ``joint``: what the model
+                                       predicts at step t and the closed loop executes
+    mask      bool    (B, T)           True on real steps, False on padding
+    neutral   bool    (B, T)           True where the phase is "neutral" (optional state loss)
+    length    int64   (B,)             real length of each episode
+
+Padding repeats the last real step (the values never reach a loss: every loss is masked).
+The dataset is small (36 episodes of 60-120 64x64 frames, ~40 MB as uint8) and is held in
+memory as uint8; frames become float per batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from dava_sim.dataset import Dataset, DatasetError, Episode, read_dataset
+from torch import Tensor
+from torch.utils.data import DataLoader, Sampler
+from torch.utils.data import Dataset as TorchDataset
+
+from dava_core.data.normalize import Normalizer
+
+NEUTRAL_PHASE = "neutral"
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Training-time augmentation; every amount 0 (off) by default.
+
+    brightness: max absolute shift added to a whole sequence's pixels ([0, 1] units);
+    contrast: max relative change of contrast about the sequence mean;
+    image_noise: std of per-pixel Gaussian noise; joint_noise: std of Gaussian noise on the
+    *input* joints in normalised units (targets stay clean); joint_dropout: probability that
+    a sequence's input joints are all replaced by its first frame's (the neutral pose), so
+    that the motion must be read from the images (teacher-forced joints reveal which motion
+    is under way after a few steps, and a model can learn to rely on them alone).
+    """
+
+    brightness: float = 0.0
+    contrast: float = 0.0
+    image_noise: float = 0.0
+    joint_noise: float = 0.0
+    joint_dropout: float = 0.0
+
+    @property
+    def enabled(self) -> bool:
+        return any(v > 0 for v in asdict(self).values())
+
+
+class EpisodeDataset(TorchDataset):
+    """Episodes in memory as tensors: uint8 images, normalised float joints."""
+
+    def __init__(self, episodes: Sequence[Episode], normalizer: Normalizer,
+                 neutral_index: int | None) -> None:
+        self.items: list[dict[str, Tensor]] = []
+        with torch.no_grad():
+            for ep in episodes:
+                phase = torch.as_tensor(ep.phase.astype(np.int64))
+                neutral = (phase == neutral_index) if neutral_index is not None else \
+                    torch.zeros_like(phase, dtype=torch.bool)
+                self.items.append({
+                    "image": torch.as_tensor(ep.image),  # uint8 (T, H, W, 3)
+                    "joint": normalizer.normalize_joint(torch.as_tensor(ep.joint)),
+                    "target": normalizer.normalize_joint(torch.as_tensor(ep.action)),
+                    "neutral": neutral,
+                })
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> dict[str, Tensor]:
+        return self.items[i]
+
+
+def _pad_to(x: Tensor, t: int) -> Tensor:
+    """Pad dim 0 to length ``t`` by repeating the last element."""
+    if x.shape[0] == t:
+        return x
+    return torch.cat([x, x[-1:].expand(t - x.shape[0], *x.shape[1:])], dim=0)
+
+
+class Collate:
+    """Pads a list of episodes into a batch; applies augmentation if given (training only)."""
+
+    def __init__(self, augment: AugmentConfig | None = None) -> None:
+        self.augment = augment if augment is not None and augment.enabled else None
+
+    def __call__(self, items: list[dict[str, Tensor]]) -> dict[str, Tensor]:
+        lengths = torch.tensor([it["joint"].shape[0] for it in items], dtype=torch.int64)
+        t = int(lengths.max())
+        image = torch.stack([_pad_to(it["image"], t) for it in items])
+        image = Normalizer.normalize_image(image)  # (B, T, 3, H, W)
+        joint = torch.stack([_pad_to(it["joint"], t) for it in items])
+        target = torch.stack([_pad_to(it["target"], t) for it in items])
+        neutral = torch.stack([_pad_to(it["neutral"], t) for it in items])
+        mask = torch.arange(t)[None, :] < lengths[:, None]
+        batch = {"image": image, "joint": joint, "joint_in": joint, "target": target,
+                 "mask": mask, "neutral": neutral & mask, "length": lengths}
+        if self.augment is not None:
+            batch = augment_batch(batch, self.augment)
+        return batch
+
+
+def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
+                  generator: torch.Generator | None = None) -> dict[str, Tensor]:
+    """Colour jitter + noise on ``image`` and noise on ``joint_in``; ``joint`` is untouched."""
+    image = batch["image"]
+    b = image.shape[0]
+    shape = (b, 1, 1, 1, 1)
+    if cfg.contrast > 0:
+        mean = image.mean(dim=(1, 2, 3, 4), keepdim=True)
+        factor = 1 + (torch.rand(shape, generator=generator) * 2 - 1) * cfg.contrast
+        image = (image - mean) * factor + mean
+    if cfg.brightness > 0:
+        image = image + (torch.rand(shape, generator=generator) * 2 - 1) * cfg.brightness
+    if cfg.image_noise > 0:
+        image = image + torch.randn(image.shape, generator=generator) * cfg.image_noise
+    out = dict(batch, image=image.clamp(0.0, 1.0))
+    joint_in = batch["joint"]
+    if cfg.joint_dropout > 0:
+        drop = torch.rand(b, generator=generator) < cfg.joint_dropout  # (B,)
+        held = joint_in[:, :1].expand_as(joint_in)
+        joint_in = torch.where(drop[:, None, None], held, joint_in)
+    if cfg.joint_noise > 0:
+        noise = torch.randn(batch["joint"].shape, generator=generator) * cfg.joint_noise
+        joint_in = joint_in + noise
+    out["joint_in"] = joint_in
+    return out
+
+
+class LengthBucketSampler(Sampler[list[int]]):
+    """Batches of episodes of equal length, in a random order every epoch.
+
+    A batch is padded to its longest episode, so a batch mixing 60-step picking and 120-step
+    consecutive episodes computes 120 steps for every row. Grouping by length first computes
+    each episode's own length: on the tool-use dataset (24 episodes of 60 steps, 12 of 120) an
+    epoch runs ~30% fewer recurrent steps. Within a length, and across batches, the order is
+    shuffled with torch's global generator (seeded by ``fit_model``).
+    """
+
+    def __init__(self, lengths: Sequence[int], batch_size: int, shuffle: bool = True) -> None:
+        self.lengths = [int(v) for v in lengths]
+        self.batch_size = int(batch_size)
+        self.shuffle = shuffle
+
+    def _batches(self) -> list[list[int]]:
+        order = (torch.randperm(len(self.lengths)).tolist() if self.shuffle
+                 else list(range(len(self.lengths))))
+        groups: dict[int, list[int]] = {}
+        for i in order:
+            groups.setdefault(self.lengths[i], []).append(i)
+        batches = [g[k:k + self.batch_size] for _, g in sorted(groups.items())
+                   for k in range(0, len(g), self.batch_size)]
+        if self.shuffle:
+            batches = [batches[i] for i in torch.randperm(len(batches)).tolist()]
+        return batches
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        return iter(self._batches())
+
+    def __len__(self) -> int:
+        counts: dict[int, int] = {}
+        for n in self.lengths:
+            counts[n] = counts.get(n, 0) + 1
+        return sum(-(-c // self.batch_size) for c in counts.values())
+
+
+class DemoDataModule(L.LightningDataModule):
+    """Train/val splits of one HDF5 dataset (``dava_sim.dataset`` schema).
+
+    Args:
+        path: the ``.h5`` file. A wrong schema version, a missing key or a corrupt file raises
+            :class:`dava_sim.dataset.DatasetError` (a ``ValueError``) naming the file and the fix.
+        batch_size: episodes per batch (paper: 5).
+        joint_range: target range of the per-joint min-max scaling.
+        augment: :class:`AugmentConfig` or a dict of its fields; off by default.
+        num_workers: DataLoader workers (0: the data is in memory already).
+        bucket_by_length: training batches hold episodes of one length
+            (:class:`LengthBucketSampler`), so short episodes are not padded to long ones.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        batch_size: int = 5,
+        joint_range: Sequence[float] = (0.1, 0.9),
+        augment: AugmentConfig | dict[str, float] | None = None,
+        num_workers: int = 0,
+        shuffle: bool = True,
+        bucket_by_length: bool = False,
+    ) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self.batch_size = int(batch_size)
+        self.joint_range = tuple(float(v) for v in joint_range)
+        if isinstance(augment, dict):
+            augment = AugmentConfig(**augment)
+        self.augment = augment or AugmentConfig()
+        self.num_workers = int(num_workers)
+        self.shuffle = shuffle
+        self.bucket_by_length = bool(bucket_by_length)
+        self.save_hyperparameters({
+            "path": str(self.path), "batch_size": self.batch_size,
+            "joint_range": list(self.joint_range), "augment": asdict(self.augment),
+            "num_workers": self.num_workers, "bucket_by_length": self.bucket_by_length,
+        })
+        self._data: Dataset | None = None
+        self._normalizer: Normalizer | None = None
+        self.train_set: EpisodeDataset | None = None
+        self.val_set: EpisodeDataset | None = None
+
+    # ------------------------------------------------------------------ loading
+    def setup(self, stage: str | None = None) -> None:
+        if self._data is not None:
+            return
+        data = read_dataset(self.path)
+        train = data.splits.get("train", [])
+        if not train:
+            raise DatasetError(f"dataset {self.path} has no training episodes; "
+                               "re-create it with `dava-collect`")
+        self._check_consistent(data)
+        self._data = data
+        # One scaling for observed joints and commands: the model reads the one and predicts
+        # the other in the same units (the gripper command reaches 0 while holding the bottle,
+        # where the observed opening never goes).
+        self._normalizer = Normalizer.fit(
+            np.concatenate([a for ep in train for a in (ep.joint, ep.action)]), self.joint_range)
+        neutral = self.neutral_index
+        self.train_set = EpisodeDataset(train, self._normalizer, neutral)
+        self.val_set = EpisodeDataset(data.splits.get("val", []), self._normalizer, neutral)
+
+    def _check_consistent(self, data: Dataset) -> None:
+        h, w = data.image_size
+        j = data.joint_dim
+        for eps in data.splits.values():
+            for ep in eps:
+                if ep.image.shape[1:3] != (h, w):
+                    raise DatasetError(
+                        f"dataset {self.path}, {ep.name}: image {ep.image.shape[1:3]} differs "
+                        f"from the file's image_height/width {(h, w)}; re-run `dava-collect`")
+                if ep.joint.shape[1] != j:
+                    raise DatasetError(
+                        f"dataset {self.path}, {ep.name}: {ep.joint.shape[1]} joints, other "
+                        f"episodes have {j}; re-run `dava-collect`")
+                if ep.length < 2:
+                    raise DatasetError(f"dataset {self.path}, {ep.name}: needs >= 2 steps "
+                                       "(a next-step target)")
+
+    def _require(self) -> Dataset:
+        if self._data is None:
+            self.setup()
+        assert self._data is not None
+        return self._data
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def normalizer(self) -> Normalizer:
+        """Statistics of the training split (calls :meth:`setup` if needed)."""
+        self._require()
+        assert self._normalizer is not None
+        return self._normalizer
+
+    @property
+    def joint_dim(self) -> int:
+        return self._require().joint_dim
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return self._require().image_size
+
+    @property
+    def phase_names(self) -> list[str]:
+        return self._require().phase_names
+
+    @property
+    def neutral_index(self) -> int | None:
+        names = self.phase_names
+        return names.index(NEUTRAL_PHASE) if NEUTRAL_PHASE in names else None
+
+    @property
+    def attrs(self) -> dict[str, Any]:
+        return self._require().attrs
+
+    @property
+    def has_val(self) -> bool:
+        self._require()
+        return self.val_set is not None and len(self.val_set) > 0
+
+    # ------------------------------------------------------------------ loaders
+    def train_dataloader(self) -> DataLoader:
+        self._require()
+        assert self.train_set is not None
+        if self.bucket_by_length:
+            lengths = [int(it["joint"].shape[0]) for it in self.train_set.items]
+            return DataLoader(self.train_set, batch_sampler=LengthBucketSampler(
+                lengths, self.batch_size, self.shuffle), collate_fn=Collate(self.augment),
+                num_workers=self.num_workers)
+        return DataLoader(self.train_set, batch_size=self.batch_size, shuffle=self.shuffle,
+                          collate_fn=Collate(self.augment), num_workers=self.num_workers)
+
+    def val_dataloader(self) -> DataLoader:
+        self._require()
+        return DataLoader(self.val_set, batch_size=self.batch_size, shuffle=False,
+                          collate_fn=Collate(None), num_workers=self.num_workers)

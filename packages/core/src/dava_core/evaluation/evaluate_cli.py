@@ -1,0 +1,230 @@
+"""``dava-eval``: closed-loop evaluation of a checkpoint (or the scripted expert) in MuJoCo.
+
+::
+
+    dava-eval --checkpoint outputs/.../checkpoints/last.ckpt --out eval/run0
+    dava-eval --run-id 3f2a...          # downloads the run's last.ckpt from MLflow
+    dava-eval --expert --out eval/expert                       # the reference column
+    dava-eval --checkpoint last.ckpt --layouts held_out.yaml --motions dragging
+    dava-eval --checkpoint last.ckpt --layouts rake.yaml   # written by dava-layouts --motion M:
+                                                           # evaluated for M only
+    dava-eval --checkpoint last.ckpt --layouts picking=a.yaml dragging=b.json
+
+Writes ``<out>/trials.csv`` (one row per trial), ``<out>/metrics.json``
+(``success/<motion>/{count,trials,rate}``), ``<out>/videos/<motion>_trial<k>.mp4`` for the
+first ``--videos`` trials per motion and, with ``--record-states``, ``states_<motion>.npz``.
+Every input (checkpoint, layout files, motions) is checked before the first trial runs; an
+error prints one line and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from dava_sim.layouts import MOTIONS, Layout, LayoutError, load_layout_set
+
+from dava_core.evaluation.rollout import JOINT_DIM, EvalResult, run_protocol
+
+DEFAULT_SEED = 1000  # = eval.seed of the Hydra config (conf/eval/default.yaml)
+CHECKPOINT_NAME = "last.ckpt"
+
+
+class EvalInputError(ValueError):
+    """Bad command-line input (layout spec, run id, options); the message says what to fix."""
+
+
+def parse_layout_specs(specs: Sequence[str], motions: Sequence[str]
+                       ) -> tuple[dict[str, list[Layout]], list[str]]:
+    """``["FILE"]`` or ``["MOTION=FILE", ...]`` -> (layouts per motion, motions to evaluate).
+
+    A file written by ``dava-layouts --motion M`` records M and is evaluated for M alone (the
+    motions to evaluate shrink to those such files name); a file that records no motion serves
+    every motion in ``motions``. Raises :class:`LayoutError` for a file that does not parse or
+    holds a layout outside the workspace, :class:`EvalInputError` for a spec naming an unknown
+    motion, a missing file, or a motion that contradicts the one the file records.
+    """
+    out: dict[str, list[Layout]] = {}
+    recorded_only = True
+    for spec in specs:
+        motion, sep, file = spec.partition("=")
+        if not sep:
+            motion, file = "", spec
+        if motion and motion not in MOTIONS:
+            raise EvalInputError(f"--layouts {spec}: unknown motion {motion!r}; valid motions: "
+                                 f"{', '.join(MOTIONS)}")
+        path = Path(file)
+        if not path.is_file():
+            raise EvalInputError(f"--layouts {spec}: layout file {path} does not exist")
+        try:
+            layouts, recorded = load_layout_set(path)
+        except LayoutError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - YAML/JSON syntax errors, suffix errors
+            raise LayoutError(f"layout file {path} cannot be read: {type(exc).__name__}: "
+                              f"{exc}") from exc
+        if recorded and motion and recorded != motion:
+            raise EvalInputError(f"--layouts {spec}: layout file {path} holds {recorded} "
+                                 f"layouts, not {motion}; pass {recorded}={path}")
+        if recorded and not motion:
+            if recorded not in motions:
+                raise EvalInputError(f"--layouts {spec}: layout file {path} holds {recorded} "
+                                     f"layouts, but the motions to evaluate are "
+                                     f"{', '.join(motions)}; add {recorded} to the motions")
+            motion = recorded
+        recorded_only = recorded_only and not sep and bool(recorded)
+        for m in ([motion] if motion else motions):
+            out[m] = layouts
+    if recorded_only:  # every file named its motion: evaluate just those
+        return out, [m for m in motions if m in out]
+    missing = [m for m in motions if m not in out]
+    if missing:
+        raise EvalInputError(f"--layouts gives no layouts for motion(s) {missing}; pass one "
+                             "file for all motions or MOTION=FILE for each")
+    return out, list(motions)
+
+
+def download_checkpoint(run_id: str, dst: Path, artifact_path: str | None = None,
+                        tracking_uri: str | None = None) -> Path:
+    """Fetch the checkpoint of MLflow run ``run_id`` into ``dst``; returns its local path.
+
+    ``artifact_path`` None: the run's ``last.ckpt`` (searched through its artifact folders),
+    else its only ``.ckpt``.
+    """
+    from mlflow.exceptions import MlflowException
+
+    try:
+        from dava_core.experiments import tracking
+        client = tracking.connect(tracking.resolve_tracking_uri(tracking_uri))
+    except ImportError:  # orchestration helpers absent: a plain client on the given store
+        from mlflow.tracking import MlflowClient
+        client = MlflowClient(tracking_uri)
+    try:
+        client.get_run(run_id)
+        if artifact_path is None:
+            artifact_path = _find_checkpoint(client, run_id)
+        local = client.download_artifacts(run_id, artifact_path, str(dst))
+    except MlflowException as exc:
+        raise EvalInputError(f"--run-id {run_id}: {exc.message}") from exc
+    return Path(local)
+
+
+def _find_checkpoint(client: Any, run_id: str) -> str:
+    found: list[str] = []
+    stack: list[str | None] = [None]
+    while stack:
+        for info in client.list_artifacts(run_id, stack.pop()):
+            if info.is_dir:
+                stack.append(info.path)
+            elif info.path.endswith(".ckpt"):
+                found.append(info.path)
+    last = [p for p in found if Path(p).name == CHECKPOINT_NAME]
+    if len(last) == 1 or (not last and len(found) == 1):
+        return (last or found)[0]
+    if not found:
+        raise EvalInputError(f"--run-id {run_id}: the run has no .ckpt artifact")
+    raise EvalInputError(f"--run-id {run_id}: several checkpoints {sorted(found)}; choose one "
+                         "with --artifact-path")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dava-eval", description=__doc__.split("\n")[0])
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", type=Path, help="Lightning checkpoint (.ckpt) of a model")
+    src.add_argument("--run-id", help="MLflow run whose checkpoint to evaluate")
+    src.add_argument("--expert", action="store_true", help="evaluate the scripted expert")
+    p.add_argument("--artifact-path", help="checkpoint path inside the run (default: last.ckpt)")
+    p.add_argument("--tracking-uri", help="MLflow store (default: the repo's sqlite file)")
+    p.add_argument("--layouts", nargs="+", metavar="[MOTION=]FILE",
+                   help="layout file(s) (.yaml/.json) instead of the seeded test layouts")
+    p.add_argument("--motions", nargs="+", default=list(MOTIONS), help=", ".join(MOTIONS))
+    p.add_argument("--trials", type=int, default=30, help="seeded layouts per motion (30)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                   help=f"evaluation layout seed ({DEFAULT_SEED}, as eval.seed)")
+    p.add_argument("--horizon", nargs="+", metavar="[MOTION=]STEPS",
+                   help="control steps per trial (default 72 / 72 / 144)")
+    p.add_argument("--out", type=Path, default=Path("eval"), help="output folder (eval/)")
+    p.add_argument("--videos", type=int, default=2, help="videos per motion (2)")
+    p.add_argument("--batch-size", type=int, default=30, help="trials advanced together (30)")
+    p.add_argument("--record-states", action="store_true", help="save LSTM states per step")
+    p.add_argument("--device", default="cpu", help="torch device of the policy (cpu)")
+    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def _horizons(specs: Sequence[str] | None, motions: Sequence[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for spec in specs or ():
+        motion, sep, value = spec.rpartition("=")
+        try:
+            steps = int(value)
+        except ValueError:
+            raise EvalInputError(f"--horizon {spec}: not an integer number of steps") from None
+        if steps < 1:
+            raise EvalInputError(f"--horizon {spec}: must be >= 1 step")
+        if sep and motion not in MOTIONS:
+            raise EvalInputError(f"--horizon {spec}: unknown motion {motion!r}")
+        for m in ([motion] if sep else motions):
+            out[m] = steps
+    return out
+
+
+def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, int]]:
+    if args.expert:
+        from dava_core.evaluation.expert_policy import ExpertPolicy
+        return ExpertPolicy(), (64, 64)
+    from dava_core.evaluation.policy import load_policy
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
+    ckpt = args.checkpoint
+    if args.run_id:
+        ckpt = download_checkpoint(args.run_id, tmp, args.artifact_path, args.tracking_uri)
+    policy = load_policy(ckpt, device=args.device, joint_dim=JOINT_DIM)
+    size = policy.module.hparams.get("image_size") or (64, 64)
+    return policy, (int(size[0]), int(size[1]))
+
+
+def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
+    """Check every input, then run the protocol (raises on bad input, before any trial)."""
+    unknown = [m for m in args.motions if m not in MOTIONS]
+    if unknown:
+        raise EvalInputError(f"unknown motion(s) {unknown}; valid motions: {', '.join(MOTIONS)}")
+    if args.trials < 1 or args.batch_size < 1 or args.videos < 0:
+        raise EvalInputError("--trials and --batch-size must be >= 1, --videos >= 0")
+    motions = list(args.motions)
+    layouts = None
+    if args.layouts:
+        layouts, motions = parse_layout_specs(args.layouts, motions)
+    horizons = _horizons(args.horizon, motions)
+    with tempfile.TemporaryDirectory(prefix="dava-eval-") as tmp:
+        policy, image_size = _load_model(args, Path(tmp))
+    return run_protocol(policy, args.seed, n_trials=args.trials, motions=motions,
+                        layouts=layouts, horizons=horizons, batch_size=args.batch_size,
+                        out_dir=args.out, videos_per_motion=args.videos,
+                        record_states=args.record_states, progress=not args.quiet,
+                        image_size=image_size)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _build_parser().parse_args(argv)
+    from dava_core.evaluation.policy import CheckpointError
+    try:
+        result = evaluate_from_args(args)
+    except (CheckpointError, LayoutError, EvalInputError) as exc:
+        print(f"dava-eval: error: {exc}", file=sys.stderr)
+        return 2
+    for m, (k, n) in result.counts().items():
+        print(f"{m:12s} {k:3d}/{n:<3d} ({k / n:.0%})")
+    print(f"dava-eval: wrote {args.out / 'trials.csv'} and {args.out / 'metrics.json'} "
+          f"({result.wall_s:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

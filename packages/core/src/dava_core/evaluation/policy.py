@@ -1,0 +1,165 @@
+"""The closed-loop policy interface (DESIGN.md "Contracts"), batched and in RAW units.
+
+::
+
+    policy = load_policy("outputs/.../last.ckpt", device="cpu", joint_dim=8)
+    policy.reset(batch_size=B)
+    for t in range(horizon):
+        next_joint, info = policy.step(image, joint)  # uint8 (B,H,W,3), float32 (B,J) raw
+        # next_joint: float32 (B,J) raw (rad, gripper m); info: dict of numpy arrays, for the
+        # attention models "coords" (B,N,2) in [0,1] (x=col, y=row) and "heatmaps" (B,N,h,w)
+
+Normalisation (the training split's statistics, carried in the checkpoint) is applied on the
+way in and undone on the way out, in float64.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from dava_core.data.normalize import Normalizer
+from dava_core.models.lightning_module import _META_KEY, SequenceLightningModule
+from dava_core.models.registry import build_module
+
+# Keys of a model's step output that are internal, not attention info for a rollout.
+_NOT_INFO = ("joint", "state")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, unreadable, not a dava model, or does not fit the robot."""
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What a rollout needs from any model (proposed, ablations, baselines, scripted expert)."""
+
+    def reset(self, batch_size: int) -> None:
+        """Start ``batch_size`` new episodes (initial recurrent state)."""
+
+    def step(self, image: np.ndarray, joint: np.ndarray
+             ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """image uint8 (B,H,W,3), joint float32 (B,J) raw -> next joint command (B,J) raw, info."""
+
+
+class StepModel(Protocol):
+    """What a module's ``.model`` implements for :class:`ModelPolicy` (normalised units)."""
+
+    def init_state(self, batch_size: int) -> Any: ...
+
+    def step(self, image: Tensor, joint: Tensor, state: Any) -> tuple[dict[str, Tensor], Any]: ...
+
+
+class ModelPolicy:
+    """Wraps a trained :class:`SequenceLightningModule` as a :class:`Policy` (no grad, eval)."""
+
+    def __init__(self, module: SequenceLightningModule, device: str | torch.device = "cpu") -> None:
+        self.device = torch.device(device)
+        self.module = module.to(self.device).eval()
+        self.model: StepModel = module.model
+        self.normalizer: Normalizer = module.normalizer
+        self.joint_dim = module.joint_dim
+        self._state: Any = None
+        self._batch: int | None = None
+
+    def reset(self, batch_size: int) -> None:
+        self._batch = int(batch_size)
+        with torch.no_grad():
+            self._state = self.model.init_state(self._batch)
+
+    def _check(self, image: np.ndarray, joint: np.ndarray) -> None:
+        if self._batch is None:
+            raise RuntimeError("call policy.reset(batch_size) before policy.step(...)")
+        if image.dtype != np.uint8 or image.ndim != 4 or image.shape[-1] != 3:
+            raise ValueError(f"image must be uint8 (B,H,W,3), got {image.dtype} {image.shape}")
+        if joint.ndim != 2 or joint.shape[1] != self.joint_dim:
+            raise ValueError(f"joint must be (B,{self.joint_dim}) raw units, got {joint.shape}; "
+                             f"this checkpoint was trained on {self.joint_dim} joints")
+        if image.shape[0] != self._batch or joint.shape[0] != self._batch:
+            raise ValueError(f"batch of image {image.shape[0]} / joint {joint.shape[0]} differs "
+                             f"from reset(batch_size={self._batch})")
+
+    @torch.no_grad()
+    def step(self, image: np.ndarray, joint: np.ndarray
+             ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        image, joint = np.asarray(image), np.asarray(joint)
+        self._check(image, joint)
+        img = Normalizer.normalize_image(torch.from_numpy(np.ascontiguousarray(image)))
+        jn = torch.from_numpy(self.normalizer.normalize_joint_np(joint).astype(np.float32))
+        out, self._state = self.model.step(img.to(self.device), jn.to(self.device), self._state)
+        next_norm = out["joint"].detach().cpu().numpy()
+        next_raw = self.normalizer.denormalize_joint_np(next_norm).astype(np.float32)
+        info = {k: v.detach().cpu().numpy() for k, v in out.items() if k not in _NOT_INFO}
+        if "state" in out:  # every LSTM's h and c, (B, S): the rollout can record them
+            info["state/lstm"] = out["state"].detach().cpu().numpy()
+        return next_raw, info
+
+
+def load_module(ckpt_path: str | os.PathLike[str],
+                map_location: str | torch.device = "cpu") -> SequenceLightningModule:
+    """Rebuild a trained module from a Lightning checkpoint, loading with ``weights_only=True``."""
+    path = Path(ckpt_path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist; train a model first "
+                              "(dava_core.training.train.fit_model) or pass the path of its "
+                              "last.ckpt")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - truncated zip, pickle, I/O errors alike
+        raise CheckpointError(f"checkpoint {path} cannot be read ({type(exc).__name__}: {exc}); "
+                              "it is truncated, corrupt or not a torch checkpoint - copy it "
+                              "again or re-train") from exc
+    if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "hyper_parameters" not in ckpt:
+        raise CheckpointError(f"checkpoint {path} is not a Lightning checkpoint (no state_dict / "
+                              "hyper_parameters); pass a .ckpt written by fit_model")
+    hp = dict(ckpt["hyper_parameters"])
+    name = hp.get("model_name")
+    if name is None or "joint_dim" not in hp:
+        raise CheckpointError(f"checkpoint {path} was not written by a dava "
+                              "SequenceLightningModule (no model_name/joint_dim in its "
+                              "hyper_parameters); pass a checkpoint trained with fit_model")
+    try:
+        module = build_module(name, **hp)
+    except (ValueError, TypeError) as exc:
+        raise CheckpointError(f"checkpoint {path} (model {name!r}) cannot be rebuilt: {exc}; "
+                              "install/import the package that registers it") from exc
+    meta = ckpt.get(_META_KEY, {})
+    cls = type(module)
+    built = f"{cls.__module__}.{cls.__qualname__}"
+    if _moved(meta.get("class")) not in (None, built):
+        raise CheckpointError(f"checkpoint {path} holds class {meta['class']}, but model "
+                              f"{name!r} now builds {built}; load it with the code that wrote it")
+    try:
+        module.load_state_dict(ckpt["state_dict"], strict=True)
+    except RuntimeError as exc:
+        raise CheckpointError(f"checkpoint {path} does not match model {name!r} ({exc}); "
+                              "it was written by other code or another config") from exc
+    return module
+
+
+# Modules renamed when dava_core was split by concern: checkpoints written before name the old
+# path of the same class.
+MOVED_MODULES = {"dava_core.family": "dava_core.models.family"}
+
+
+def _moved(class_path: str | None) -> str | None:
+    if class_path is None:
+        return None
+    module, _, name = class_path.rpartition(".")
+    return f"{MOVED_MODULES.get(module, module)}.{name}"
+
+
+def load_policy(ckpt_path: str | os.PathLike[str], device: str | torch.device = "cpu",
+                joint_dim: int | None = None) -> ModelPolicy:
+    """Checkpoint -> :class:`ModelPolicy`. ``joint_dim``: the robot's, checked if given."""
+    module = load_module(ckpt_path, map_location="cpu")
+    if joint_dim is not None and module.joint_dim != joint_dim:
+        raise CheckpointError(f"checkpoint {ckpt_path} was trained on {module.joint_dim} joints, "
+                              f"the robot has {joint_dim}; use a checkpoint trained on a dataset "
+                              "of this robot")
+    return ModelPolicy(module, device)

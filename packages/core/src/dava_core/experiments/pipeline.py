@@ -1,0 +1,109 @@
+"""Fit and evaluate a composed Hydra config: the library steps ``dava-train`` and ``dava-tune``
+compose, so that both train and evaluate a config in exactly the same way.
+
+``cfg`` is the composed config of ``dava_core/conf`` (``model``, ``data``, ``trainer``, ``eval``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from dava_core.experiments import config as dc
+
+JOINT_DIM = 8  # 7 arm angles + gripper opening (dava_sim's joint vector)
+
+
+def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence[Any] = (),
+                    progress_bar: bool = False, ckpt_path: Path | None = None
+                    ) -> tuple[Path, Any]:
+    """Train ``cfg.model`` on ``cfg.data`` with ``cfg.trainer``; checkpoints under
+    ``out_dir/checkpoints``. Returns (path of the last checkpoint, the Lightning trainer)."""
+    from dava_core.training.train import fit_model
+
+    model, loss = dc.module_kwargs(cfg.model)
+    t = cfg.trainer
+    callbacks = [*callbacks, *success_curve_callbacks(cfg), *attention_probe_callbacks(cfg)]
+    return fit_model(
+        cfg.model.name, cfg.data.path, out_dir, int(t.max_epochs), int(cfg.seed),
+        model=model, loss=loss, lr=float(t.lr), lr_schedule=str(t.lr_schedule),
+        lr_min_ratio=float(t.lr_min_ratio), attention_lr_scale=float(t.attention_lr_scale),
+        batch_size=int(cfg.data.batch_size),
+        augment={k: float(v) for k, v in cfg.data.augment.items()},
+        bucket_by_length=bool(cfg.data.bucket_by_length),
+        gradient_clip_val=t.gradient_clip_val,
+        checkpoint_every_n_epochs=int(t.checkpoint_every_n_epochs),
+        val_every_n_epochs=int(t.val_every_n_epochs), accelerator=str(t.accelerator),
+        devices=int(t.devices), logger=logger, callbacks=list(callbacks),
+        progress_bar=progress_bar,
+        trainer_kwargs={"deterministic": bool(t.deterministic), "precision": str(t.precision)},
+        ckpt_path=ckpt_path,
+    )
+
+
+def attention_probe_callbacks(cfg: Any) -> list[Any]:
+    """Where the heads look (``eval.attention_probe_every_n_epochs`` > 0) for ``cfg``."""
+    every = int(cfg.eval.get("attention_probe_every_n_epochs", 0) or 0)
+    if not every:
+        return []
+    from dava_core.analysis.attention_targets import AttentionProbeCallback
+
+    return [AttentionProbeCallback(str(cfg.data.path), every)]
+
+
+def success_curve_callbacks(cfg: Any) -> list[Any]:
+    """The closed-loop success curve (``eval.curve_every_n_epochs`` > 0) for ``cfg``."""
+    e = cfg.eval
+    if not int(e.curve_every_n_epochs):
+        return []
+    from dava_sim.dataset import read_attrs
+
+    from dava_core.evaluation.success_curve import SuccessCurveCallback
+
+    seed = int(read_attrs(cfg.data.path).get("seed", 0))  # the val split's layout seeds
+    return [SuccessCurveCallback(int(e.curve_every_n_epochs), int(e.curve_trials_per_motion),
+                                 list(e.motions), collection_seed=seed,
+                                 image_size=(int(cfg.data.image_height),
+                                             int(cfg.data.image_width)),
+                                 horizon_margin=float(e.horizon_margin))]
+
+
+def policy_from_config(cfg: Any, ckpt: Path | None) -> tuple[Any, tuple[int, int]]:
+    """The policy to evaluate and the model image size (H, W): the checkpoint's model on the
+    trainer's device, or the scripted expert when ``ckpt`` is None."""
+    if ckpt is None:
+        from dava_core.evaluation.expert_policy import ExpertPolicy
+
+        return ExpertPolicy(), (int(cfg.data.image_height), int(cfg.data.image_width))
+    import torch
+
+    from dava_core.evaluation.policy import load_policy
+
+    device = "cuda" if str(cfg.trainer.accelerator) in ("auto", "gpu", "cuda") and \
+        torch.cuda.is_available() else "cpu"
+    policy = load_policy(ckpt, device=device, joint_dim=JOINT_DIM)
+    size = policy.module.hparams.get("image_size") or (cfg.data.image_height,
+                                                       cfg.data.image_width)
+    return policy, (int(size[0]), int(size[1]))
+
+
+def evaluate_from_config(cfg: Any, policy: Any, image_size: tuple[int, int], out_dir: Path,
+                         *, videos: int, progress: bool = False) -> Any:
+    """The ``cfg.eval`` protocol (seeded untrained layouts, or ``eval.layouts`` files) for
+    ``policy``; writes trials.csv / metrics.json (and ``videos`` MP4s per motion) to
+    ``out_dir``. Returns the :class:`dava_core.evaluation.rollout.EvalResult`."""
+    from dava_core.evaluation.rollout import default_horizon, run_protocol
+
+    e = cfg.eval
+    motions = list(e.motions)
+    layouts = None
+    if e.layouts is not None:
+        from dava_core.evaluation.evaluate_cli import parse_layout_specs
+
+        layouts, motions = parse_layout_specs([str(e.layouts)], motions)
+    horizons = {m: default_horizon(m, float(e.horizon_margin)) for m in motions}
+    return run_protocol(policy, int(e.seed), n_trials=int(e.trials_per_motion), motions=motions,
+                        layouts=layouts, horizons=horizons, batch_size=int(e.batch_size),
+                        out_dir=out_dir, videos_per_motion=videos, progress=progress,
+                        image_size=image_size)

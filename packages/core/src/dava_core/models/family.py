@@ -1,0 +1,55 @@
+"""The paper's model family as Lightning modules, registered as ``active_layered`` (proposed),
+``active_single``, ``passive_layered`` and ``passive_single``: one class, four configs."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torch import Tensor, nn
+
+from dava_core.models.lightning_module import SequenceLightningModule
+from dava_core.models.loss import LossConfig, bidirectional_loss
+from dava_core.models.model import VARIANTS, ModelConfig, VisuomotorAttentionModel
+from dava_core.models.registry import register_model
+
+
+class VisuomotorAttentionModule(SequenceLightningModule):
+    """Attention model + bi-directional loss. ``model``: ModelConfig fields; ``loss``:
+    LossConfig fields (both dicts, validated)."""
+
+    model: VisuomotorAttentionModel
+
+    def build_model(self, cfg: dict[str, Any]) -> nn.Module:
+        self.model_cfg = ModelConfig.from_dict(cfg)
+        self.loss_config = LossConfig.from_dict(self.loss_cfg)
+        return VisuomotorAttentionModel(self.model_cfg, self.joint_dim)
+
+    def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
+        return self.model(images, joints)
+
+    def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        out = self.model(batch["image"], batch["joint_in"])
+        return bidirectional_loss(out, batch["target"], batch["mask"], self.loss_config,
+                                  neutral=batch.get("neutral"))
+
+
+def _variant_builder(variant: str) -> Any:
+    base = VARIANTS[variant]
+
+    def build(**kwargs: Any) -> VisuomotorAttentionModule:
+        model = dict(kwargs.pop("model", None) or {})
+        for key in ("query", "predictor"):  # the name fixes these two
+            if key in model and model[key] != getattr(base, key):
+                raise ValueError(f"model {variant!r} has {key}={getattr(base, key)!r}, "
+                                 f"config asks {model[key]!r}; choose the other variant name")
+        full = ModelConfig.from_dict({**base.to_dict(), **model}).to_dict()
+        return VisuomotorAttentionModule(model=full, **kwargs)
+
+    build.__name__ = f"build_{variant}"
+    build.__qualname__ = build.__name__
+    return build
+
+
+BUILDERS = {name: _variant_builder(name) for name in VARIANTS}
+for _name, _builder in BUILDERS.items():
+    register_model(_name, _builder)

@@ -1,0 +1,167 @@
+"""``SequenceLightningModule``: the Lightning base every dava model (baselines included) extends.
+
+Subclass contract (two methods; everything else - optimiser, logging, normaliser, checkpoint
+metadata, the closed-loop policy - comes from the base)::
+
+    class MyModule(SequenceLightningModule):
+        def build_model(self, cfg: dict) -> nn.Module:
+            # cfg is the ``model=`` dict given to the constructor (saved in hparams).
+            # The returned module must implement the StepModel protocol
+            # (dava_core.evaluation.policy):
+            #   init_state(batch_size) -> state
+            #   step(image (B,3,H,W) in [0,1], joint (B,J) normalised, state)
+            #       -> ({"joint": (B,J) next joint command normalised, optional "coords" (B,N,2),
+            #            "heatmaps" (B,N,h,w), ...}, state)
+            return MyNet(cfg, self.joint_dim)
+
+        def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+            # batch: see dava_core.data.datamodule (image, joint, joint_in, mask, neutral, length).
+            # Return the weighted total under "loss" plus any terms to log (unweighted).
+            # Use dava_core.models.loss.masked_mse so padded steps never count.
+            ...
+
+    register_model("my_model", MyModule)   # dava_core.models.registry
+    fit_model("my_model", ...)             # dava_core.training.train
+
+Constructor arguments (all plain types: hparams must load with ``torch.load(weights_only=True)``):
+``model_name`` (the registry name, filled in by ``build_module``), ``joint_dim``, ``model`` and
+``loss`` config dicts, ``lr`` (Adam) and ``lr_schedule`` / ``lr_min_ratio``,
+``attention_lr_scale`` (the multiplier of ``lr`` for the parameters a model's
+``attention_parameters()`` returns, when it has that method),
+``normalizer`` (``Normalizer.to_dict()`` of the training
+split) and ``image_size`` ([H, W], informative). Subclasses read ``self.loss_cfg`` (a dict).
+
+Logged per epoch: ``train/<key>`` and ``val/<key>`` for every key of ``compute_losses``.
+Gradient clipping is a Trainer setting (``gradient_clip_val``), see ``dava_core.training.train``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+
+from dava_core.data.normalize import Normalizer
+
+CHECKPOINT_FORMAT = 1
+LR_SCHEDULES = ("constant", "cosine")
+_META_KEY = "dava"
+
+
+class SequenceLightningModule(L.LightningModule):
+    """Base for sequence models trained teacher-forced over whole padded demonstrations."""
+
+    def __init__(
+        self,
+        model_name: str,
+        joint_dim: int,
+        model: dict[str, Any] | None = None,
+        loss: dict[str, Any] | None = None,
+        lr: float = 1e-3,
+        normalizer: dict[str, Any] | None = None,
+        image_size: Sequence[int] | None = None,
+        lr_schedule: str = "constant",
+        lr_min_ratio: float = 0.01,
+        attention_lr_scale: float = 1.0,
+    ) -> None:
+        super().__init__()
+        if not float(attention_lr_scale) > 0:
+            raise ValueError(f"attention_lr_scale must be > 0, got {attention_lr_scale}")
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, "
+                             f"got {lr_schedule!r}")
+        if not 0.0 <= float(lr_min_ratio) <= 1.0:
+            raise ValueError(f"lr_min_ratio must be in [0, 1], got {lr_min_ratio}")
+        self.save_hyperparameters({
+            "model_name": str(model_name),
+            "joint_dim": int(joint_dim),
+            "model": dict(model or {}),
+            "loss": dict(loss or {}),
+            "lr": float(lr),
+            "normalizer": dict(normalizer) if normalizer is not None else None,
+            "image_size": [int(v) for v in image_size] if image_size is not None else None,
+            "lr_schedule": str(lr_schedule),
+            "lr_min_ratio": float(lr_min_ratio),
+            "attention_lr_scale": float(attention_lr_scale),
+        })
+        self.model_name = str(model_name)
+        self.joint_dim = int(joint_dim)
+        self.loss_cfg: dict[str, Any] = dict(loss or {})
+        self.normalizer = (Normalizer.from_dict(normalizer) if normalizer is not None
+                           else Normalizer.identity(self.joint_dim))
+        if self.normalizer.joint_dim != self.joint_dim:
+            raise ValueError(f"normalizer has {self.normalizer.joint_dim} joints, "
+                             f"joint_dim is {self.joint_dim}")
+        self.model = self.build_model(dict(model or {}))
+
+    # ------------------------------------------------------------------ the contract
+    def build_model(self, cfg: dict[str, Any]) -> nn.Module:
+        """Return the nn.Module (StepModel protocol) built from the ``model`` config dict."""
+        raise NotImplementedError
+
+    def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Return ``{"loss": weighted total, "<term>": unweighted term, ...}`` for a batch."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ Lightning plumbing
+    def _shared_step(self, batch: dict[str, Tensor], stage: str) -> Tensor:
+        losses = self.compute_losses(batch)
+        if "loss" not in losses:
+            raise KeyError(f"{type(self).__name__}.compute_losses must return a 'loss' key, "
+                           f"got {sorted(losses)}")
+        bsz = int(batch["mask"].shape[0])
+        for key, value in losses.items():
+            self.log(f"{stage}/{key}", value.detach(), on_step=False, on_epoch=True,
+                     batch_size=bsz, prog_bar=(key in ("loss", "loss_joint")))
+        return losses["loss"]
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        return self._shared_step(batch, "train")
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        return self._shared_step(batch, "val")
+
+    def configure_optimizers(self) -> Any:
+        """Adam at ``lr``; ``lr_schedule="cosine"`` anneals it per epoch to
+        ``lr * lr_min_ratio`` at the trainer's last epoch (a small final rate takes the last
+        bit of noise out of the joint commands, which a grasp needs to the centimetre).
+
+        ``attention_lr_scale`` != 1 puts the model's ``attention_parameters()`` (what decides
+        where the heads look) in their own group at ``lr * attention_lr_scale``: under Adam a
+        high rate grows the keys and queries until every softmax is one-hot on a static cell
+        before the predictor can say which cell matters (docs/models.md, "Training recipe")."""
+        lr = float(self.hparams["lr"])
+        opt = torch.optim.Adam(self.param_groups(lr), lr=lr)
+        if self.hparams.get("lr_schedule", "constant") == "constant":
+            return opt
+        epochs = max(int(self.trainer.max_epochs or 1), 1)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+            opt, T_max=epochs, eta_min=lr * float(self.hparams.get("lr_min_ratio", 0.01)))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
+
+    def param_groups(self, lr: float) -> list[dict[str, Any]]:
+        """Adam's parameter groups: one at ``lr``, plus the attention group when scaled."""
+        scale = float(self.hparams.get("attention_lr_scale", 1.0))
+        attention = getattr(self.model, "attention_parameters", None)
+        if scale == 1.0 or attention is None:
+            return [{"params": list(self.parameters()), "lr": lr}]
+        att = list(attention())
+        ids = {id(p) for p in att}
+        rest = [p for p in self.parameters() if id(p) not in ids]
+        return [{"params": rest, "lr": lr}, {"params": att, "lr": lr * scale}]
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # Lets load_policy refuse a checkpoint whose registry name now builds another class.
+        cls = type(self)
+        checkpoint[_META_KEY] = {"format": CHECKPOINT_FORMAT,
+                                 "class": f"{cls.__module__}.{cls.__qualname__}",
+                                 "model_name": self.model_name}
+
+    # ------------------------------------------------------------------ conveniences
+    # (closed loop: dava_core.evaluation.policy.ModelPolicy(module); a model does not import
+    # its evaluation)
+    def init_state(self, batch_size: int) -> Any:
+        return self.model.init_state(batch_size)

@@ -1,0 +1,202 @@
+"""The Active/Passive x Layered/Single visuomotor attention family as ONE configurable module.
+
+An ablation is a :class:`ModelConfig`, not a class: ``VARIANTS`` holds the paper's four.
+
+Two entry points computing the same function (a test proves it):
+
+* :meth:`VisuomotorAttentionModel.forward` - teacher-forced over whole sequences. FCN1/FCN2 run
+  over all B*T frames in one call (the convolutions are the bulk of the FLOPs); only query,
+  attention and LSTM steps loop over time. With a Passive query even the attention runs once
+  over all steps, since the query does not depend on the state.
+* :meth:`VisuomotorAttentionModel.step` - one closed-loop step from ``init_state``.
+
+Both return (per step, or stacked over T at dim 1) a dict::
+
+    joint       (B, J)        the joint command to apply after this frame (normalised units)
+    feat_pred   (B, N, v)     predicted next A_feat^{t+1}
+    coord_pred  (B, N, 2)     predicted next A_coord^{t+1}
+    feat        (B, N, v)     A_feat^t from this image
+    coords      (B, N, 2)     A_coord^t in [0, 1], x = column, y = row
+    heatmaps    (B, N, h, w)  M^t, each head sums to 1
+    query       (B, N, q)     Q^t
+    state       (B, S)        all LSTM h and c after the step (for the neutral-state loss)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import Tensor, nn
+
+from dava_core.models.attention import SpatialAttention
+from dava_core.models.encoder import FCN
+from dava_core.models.init import keras_init
+from dava_core.models.plain_config import PlainConfig
+from dava_core.models.predictor import LayeredPredictor, SinglePredictor, State
+from dava_core.models.query import ActiveQuery, PassiveQuery
+
+
+@dataclass(frozen=True)
+class ModelConfig(PlainConfig):
+    """Architecture; defaults are the paper's (Section IV-C) where it gives them."""
+
+    config_label = "model config"
+
+    query: Literal["active", "passive"] = "active"
+    predictor: Literal["layered", "single"] = "layered"
+    heads: int = 4  # N
+    q_dim: int = 10  # = k_dim
+    v_dim: int = 10
+    fcn_hidden: tuple[int, ...] = (30, 30)  # FCN filters before the last layer
+    kernel: int = 3
+    stride: int = 2
+    query_hidden: tuple[int, ...] = (300, 100, 60)  # Active MLP, then q_dim * N
+    modal_hidden: int = 30
+    shared_hidden: int = 20
+    shared_input: Literal["previous", "current"] = "previous"  # eq. 5 as printed: h_modal^{t-1}
+    single_hidden: int = 50  # not in the paper: ~ the layered model's parameter count
+    # Left open by the paper (docs/models.md): the softmax temperature (null = sqrt(P), as
+    # printed; 1 lets the heads find small objects) and the spread of the initial queries.
+    attention_temperature: float | None = 1.0
+    query_init_std: float = 1.0
+    fcn_padding: Literal["zeros", "replicate"] = "zeros"  # FCN1/FCN2 border padding
+
+    def __post_init__(self) -> None:
+        if self.query not in ("active", "passive"):
+            raise ValueError(f"query must be 'active' or 'passive', got {self.query!r}")
+        if self.predictor not in ("layered", "single"):
+            raise ValueError(f"predictor must be 'layered' or 'single', got {self.predictor!r}")
+        if self.attention_temperature is not None and self.attention_temperature <= 0:
+            raise ValueError(f"attention_temperature must be > 0 or null (sqrt(P)), got "
+                             f"{self.attention_temperature}")
+        if self.query_init_std < 0:
+            raise ValueError(f"query_init_std must be >= 0, got {self.query_init_std}")
+
+
+VARIANTS: dict[str, ModelConfig] = {
+    "active_layered": ModelConfig(query="active", predictor="layered"),  # the proposed model
+    "active_single": ModelConfig(query="active", predictor="single"),
+    "passive_layered": ModelConfig(query="passive", predictor="layered"),
+    "passive_single": ModelConfig(query="passive", predictor="single"),
+}
+
+
+class VisuomotorAttentionModel(nn.Module):
+    """Encoder (FCN1, FCN2) + attention + query source + predictor, chosen by ``cfg``."""
+
+    def __init__(self, cfg: ModelConfig, joint_dim: int) -> None:
+        super().__init__()
+        self.cfg, self.joint_dim = cfg, joint_dim
+        n = cfg.heads
+        fcn = dict(hidden=cfg.fcn_hidden, kernel=cfg.kernel, stride=cfg.stride,
+                   padding_mode=cfg.fcn_padding)
+        self.fcn_key = FCN(n * cfg.q_dim, **fcn)  # FCN1 -> K
+        self.fcn_value = FCN(n * cfg.v_dim, **fcn)  # FCN2 -> V
+        self.attention = SpatialAttention(n, cfg.q_dim, cfg.v_dim, cfg.attention_temperature)
+        feat_dim, coord_dim = n * cfg.v_dim, n * 2
+        self.predictor: LayeredPredictor | SinglePredictor
+        if cfg.predictor == "layered":
+            self.predictor = LayeredPredictor(feat_dim, coord_dim, joint_dim, cfg.modal_hidden,
+                                              cfg.shared_hidden, cfg.shared_input)
+        else:
+            self.predictor = SinglePredictor(feat_dim, coord_dim, joint_dim, cfg.single_hidden)
+        qcls = ActiveQuery if cfg.query == "active" else PassiveQuery
+        self.query = qcls(self.predictor.query_state_dim, n, cfg.q_dim, hidden=cfg.query_hidden,
+                          bias_std=cfg.query_init_std)
+        self.apply(keras_init)
+        self.query.reset_query_bias()  # after keras_init, which zeroes every bias
+
+    # ------------------------------------------------------------------ helpers
+    def attention_parameters(self) -> list[nn.Parameter]:
+        """What decides where the heads look: FCN1 (the keys) and the query source."""
+        return [*self.fcn_key.parameters(), *self.query.parameters()]
+
+    def _ref(self) -> Tensor:
+        return self.fcn_key.net[0].weight
+
+    def init_state(self, batch_size: int) -> State:
+        """Zero LSTM states on the model's device: the initial (= neutral) state."""
+        return self.predictor.init_state(batch_size, self._ref())
+
+    def encode(self, images: Tensor) -> tuple[Tensor, Tensor, tuple[int, int]]:
+        """FCN1/FCN2 over ``(..., 3, H, W)`` -> K ``(..., N, q, P)``, V ``(..., N, P, v)``."""
+        lead = images.shape[:-3]
+        flat = images.reshape(-1, *images.shape[-3:])
+        k, v = self.fcn_key(flat), self.fcn_value(flat)
+        hw = (k.shape[-2], k.shape[-1])
+        k = self.attention.split_key(k.reshape(*lead, *k.shape[1:]))
+        v = self.attention.split_value(v.reshape(*lead, *v.shape[1:]))
+        return k, v, hw
+
+    def _outputs(self, readout_in: Tensor, att_feat: Tensor, att_coord: Tensor, heat: Tensor,
+                 query: Tensor, state_vec: Tensor, hw: tuple[int, int]) -> dict[str, Tensor]:
+        feat_pred, coord_pred, joint_pred = self.predictor.readout(readout_in)
+        n = self.cfg.heads
+        return {
+            "joint": joint_pred,
+            "feat_pred": feat_pred.reshape(*feat_pred.shape[:-1], n, self.cfg.v_dim),
+            "coord_pred": coord_pred.reshape(*coord_pred.shape[:-1], n, 2),
+            "feat": att_feat,
+            "coords": att_coord,
+            "heatmaps": heat.reshape(*heat.shape[:-1], *hw),
+            "query": query,
+            "state": state_vec,
+        }
+
+    # ------------------------------------------------------------------ shared step
+    def _attend_and_update(self, k: Tensor, v: Tensor, jproj: list[Tensor], state: State,
+                           fused: list, hw: tuple[int, int]):
+        """Query from the previous state, attention on this frame, predictor update."""
+        q = self.query(self.predictor.query_input(state))
+        att = self.attention(k, v, q, hw)
+        bank = self.predictor.bank
+        state = bank.step(att.feat.flatten(1), att.coord.flatten(1), jproj, state, fused)
+        return q, att, state
+
+    # ------------------------------------------------------------------ closed loop
+    def step(self, image: Tensor, joint: Tensor, state: State) -> tuple[dict[str, Tensor], State]:
+        """One step: image ``(B, 3, H, W)`` in [0, 1], joint ``(B, J)`` normalised."""
+        k, v, hw = self.encode(image)
+        bank = self.predictor.bank
+        fused = bank.fused()
+        q, att, state = self._attend_and_update(k, v, bank.project_joint(joint, fused), state,
+                                                fused, hw)
+        out = self._outputs(self.predictor.readout_input(state), att.feat, att.coord,
+                            att.heatmap, q, self.predictor.state_vector(state), hw)
+        return out, state
+
+    # ------------------------------------------------------------------ teacher forcing
+    def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
+        """images ``(B, T, 3, H, W)`` in [0, 1], joints ``(B, T, J)`` -> dict of ``(B, T, ...)``."""
+        b, t = images.shape[:2]
+        k, v, hw = self.encode(images)  # the one FCN call over all B*T frames
+        bank = self.predictor.bank
+        fused = bank.fused()  # block weights assembled once per sequence
+        jproj = bank.project_joint(joints, fused)  # teacher-forced joints: all steps at once
+        state = self.init_state(b)
+        hs, cs = [], []
+        if self.query.depends_on_state:
+            fl, cl, hl, ql = [], [], [], []
+            for i in range(t):
+                q, att, state = self._attend_and_update(k[:, i], v[:, i],
+                                                        [p[:, i] for p in jproj], state, fused, hw)
+                fl.append(att.feat), cl.append(att.coord), hl.append(att.heatmap), ql.append(q)
+                hs.append(state[0]), cs.append(state[1])
+            feats, coords = torch.stack(fl, 1), torch.stack(cl, 1)
+            heats, queries = torch.stack(hl, 1), torch.stack(ql, 1)
+        else:
+            # Passive: the query ignores the state, so attention runs over all steps at once.
+            queries = self.query(state[0]).unsqueeze(1).expand(b, t, -1, -1)
+            att = self.attention(k, v, queries, hw)
+            feats, coords, heats = att.feat, att.coord, att.heatmap
+            ff, cf = feats.flatten(2), coords.flatten(2)
+            for i in range(t):
+                state = bank.step(ff[:, i], cf[:, i], [p[:, i] for p in jproj], state, fused)
+                hs.append(state[0]), cs.append(state[1])
+        h_all, c_all = torch.stack(hs, 1), torch.stack(cs, 1)
+        # The readout does not feed back, so it runs once over all steps.
+        return self._outputs(self.predictor.readout_input((h_all.flatten(0, 1), c_all)
+                                                          ).reshape(b, t, -1),
+                             feats, coords, heats, queries, torch.cat([h_all, c_all], -1), hw)

@@ -1,0 +1,111 @@
+"""The blob check: can a model read *where* something is in the image, in seconds?
+
+The task needs exactly this ability (where is the bottle, where is the tool), and a model
+that cannot find one bright blob on a dark image cannot find a bottle on a table. The check
+trains a registered model for 200 Adam steps on synthetic sequences: 64x64 frames,
+one bright square of ``blob`` pixels at a random place per sequence (static over the ``T``
+steps), a 2-"joint" target equal to the blob centre in image units ``(x=col, y=row)`` in
+[0, 1]; the input joints carry no information (a constant 0.5). Reported, on fresh batches:
+
+    pos_err    mean |predicted - true| position (image units; predicting the mean: ~0.2)
+    head_dist  per sequence the distance of the closest attention head to the blob,
+               averaged (models with attention: their ``coords`` output); None otherwise
+    heads_spread  mean distance between the heads' coordinates (0: identical heads)
+
+``tests/core/test_learnability.py`` and ``tests/baselines/test_learnability.py`` require it of
+every model before anything trains for half an hour; ``benchmarks/bench_learnability.py``
+prints the figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from dava_core.models.registry import build_module
+
+
+@dataclass(frozen=True)
+class BlobReport:
+    pos_err: float
+    head_dist: float | None
+    heads_spread: float | None
+    steps: int
+
+
+def blob_batch(gen: torch.Generator, batch: int = 16, t: int = 8, size: int = 64,
+               blob: int = 4) -> dict[str, Tensor]:
+    """A training batch in the data module's format: ``image (B,T,3,H,W)`` in [0, 1],
+    ``joint``/``joint_in`` constant 0.5, ``target (B,T,2)`` = blob centre, ``mask`` all True."""
+    lo = blob / 2 / size
+    pos = lo + torch.rand(batch, 2, generator=gen) * (1 - 2 * lo)  # centre, in [0, 1]
+    image = torch.full((batch, t, 3, size, size), 0.1)
+    image += 0.02 * torch.randn(image.shape, generator=gen)  # a little texture everywhere
+    for b in range(batch):
+        c0 = int(round(float(pos[b, 0]) * size - blob / 2))
+        r0 = int(round(float(pos[b, 1]) * size - blob / 2))
+        image[b, :, 0, r0:r0 + blob, c0:c0 + blob] = 0.95
+        image[b, :, 1, r0:r0 + blob, c0:c0 + blob] = 0.85
+        image[b, :, 2, r0:r0 + blob, c0:c0 + blob] = 0.3
+        # the true centre of the drawn pixels
+        pos[b, 0] = (c0 + blob / 2) / size
+        pos[b, 1] = (r0 + blob / 2) / size
+    target = pos[:, None, :].expand(batch, t, 2).contiguous()
+    joint = torch.full((batch, t, 2), 0.5)
+    mask = torch.ones(batch, t, dtype=torch.bool)
+    return {"image": image.clamp(0, 1), "joint": joint, "joint_in": joint, "target": target,
+            "mask": mask, "neutral": torch.zeros_like(mask),
+            "length": torch.full((batch,), t, dtype=torch.int64)}
+
+
+def _evaluate(module: Any, gen: torch.Generator, blob: int, batch: int, t: int,
+              batches: int = 2) -> tuple[float, float | None, float | None]:
+    errs, dists, spreads = [], [], []
+    module.eval()
+    with torch.no_grad():
+        for _ in range(batches):
+            b = blob_batch(gen, batch=batch, t=t, blob=blob)
+            out = module.model(b["image"], b["joint_in"])
+            # the last half of the steps: the model has seen the frame a few times
+            k = max(1, t // 2)
+            errs.append((out["joint"][:, -k:] - b["target"][:, -k:]).abs().mean())
+            if "coords" in out:
+                c = out["coords"][:, -k:]  # (B, k, N, 2)
+                d = (c - b["target"][:, -k:, None, :]).norm(dim=-1)  # (B, k, N)
+                dists.append(d.min(-1).values.mean())
+                n = c.shape[-2]
+                pair = (c[..., :, None, :] - c[..., None, :, :]).norm(dim=-1)
+                spreads.append(pair.sum((-1, -2)).mean() / max(n * (n - 1), 1))
+    module.train()
+    mean = lambda xs: float(torch.stack(xs).mean()) if xs else None  # noqa: E731
+    return float(torch.stack(errs).mean()), mean(dists), mean(spreads)
+
+
+def blob_check(model_name: str, steps: int = 200, lr: float = 3e-3, blob: int = 4,
+               seed: int = 0, batch: int = 8, t: int = 8, model: dict[str, Any] | None = None,
+               loss: dict[str, Any] | None = None) -> BlobReport:
+    """Train ``model_name`` (registry name) on ``batch`` x ``t`` blob sequences for ``steps``
+    Adam steps, then measure on fresh sequences.
+
+    ``t`` >= 8: the layered predictor reads the coordinates two steps late (eq. 5 feeds
+    h_shared^t the modal states of t-1, and h_joint reads h_shared^{t-1}), so with 4 steps its
+    readout has barely seen the blob (measured: heads on the blob, position still the mean).
+    lr 3e-3: the training recipe's (docs/models.md)."""
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    module = build_module(model_name, joint_dim=2, model=model, loss=loss, lr=lr,
+                          normalizer={"joint_min": [0.0, 0.0], "joint_max": [1.0, 1.0],
+                                      "joint_range": [0.0, 1.0]}, image_size=[64, 64])
+    opt = torch.optim.Adam(module.parameters(), lr=lr)
+    module.train()
+    for _ in range(steps):
+        losses = module.compute_losses(blob_batch(gen, batch=batch, t=t, blob=blob))
+        opt.zero_grad()
+        losses["loss"].backward()
+        opt.step()
+    err, dist, spread = _evaluate(module, torch.Generator().manual_seed(seed + 1), blob, batch,
+                                  t)
+    return BlobReport(err, dist, spread, steps)
