@@ -53,11 +53,12 @@ table: install
 	echo "dava: compare the runs in the MLflow UI: make ui  (then open http://127.0.0.1:$${DAVA_UI_PORT:-5000}, experiment $(TABLE_EXPERIMENT))"; \
 	exit $$status
 
-# Table II (which head follows which target) and the LSTM-state PCA (Fig. 9) for the models of
-# the last `make table`.
+# Table II (which head follows which target), the LSTM-state PCA (Fig. 9) and the generalisation
+# tests (untrained tools, distractors, relocation) for the models of the last `make table`.
 analysis: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
 	$(BIN)/dava-roles --experiment $(TABLE_EXPERIMENT) --data $(TABLE_DATA) --trials 10 || exit $$?; \
+	$(BIN)/dava-generalise --experiment $(TABLE_EXPERIMENT) --trials 10 --quiet || exit $$?; \
 	run=$$($(BIN)/python -c "from dava_core.analysis.lstm_pca import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
 	$(BIN)/dava-pca --run-id $$run --out "$$home/reports/$(TABLE_EXPERIMENT)/lstm_pca.png"
 

@@ -24,7 +24,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from dava_core.evaluation.expert_policy import ExpertPolicy  # noqa: E402
 from dava_core.evaluation.policy import ModelPolicy
-from dava_core.evaluation.rollout import EvalResult, evaluate, protocol_layouts, run_protocol  # noqa: E402
+from dava_core.evaluation.results import EvalResult  # noqa: E402
+from dava_core.evaluation.rollout import evaluate, protocol_layouts, run_protocol  # noqa: E402
 from dava_core.models.registry import build_module  # noqa: E402
 
 PARTS = ("render", "policy", "physics")

@@ -6,7 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from dava_core.evaluation.policy import ModelPolicy
-from dava_core.evaluation.rollout import EvalResult, evaluate, protocol_layouts
+from dava_core.evaluation.results import EvalResult
+from dava_core.evaluation.rollout import evaluate, protocol_layouts
 
 N = 5
 HORIZON = 20
@@ -55,3 +56,16 @@ def test_batched_model_policy_equals_single_trials() -> None:
     a, b = _frame(full), _frame(singles)
     b["trial"] = b["layout_index"] = range(3)
     pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def test_policy_is_fed_the_image_size_its_checkpoint_was_trained_on() -> None:
+    """Vanilla FCN has a fixed-size head: evaluating a 32x32 model without naming the size
+    renders 32x32 frames (the size its hparams carry), not the 64x64 default."""
+    import dava_baselines  # noqa: F401  (registers the baselines)
+    from dava_core.models.registry import build_module
+
+    policy = ModelPolicy(build_module("vanilla_fcn", joint_dim=8, image_size=[32, 32]), "cpu")
+    assert policy.image_size == (32, 32)
+    lay = protocol_layouts(0, 1, ["picking"])["picking"]
+    res = evaluate(policy, lay, "picking", horizon=3, batch_size=1, progress=False)
+    assert res.counts()["picking"][1] == 1

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from dava_core.evaluation.expert_policy import ExpertPolicy
-from dava_core.evaluation.rollout import EvalResult, evaluate, protocol_layouts, run_protocol
+from dava_core.evaluation.results import EvalResult
+from dava_core.evaluation.rollout import evaluate, protocol_layouts, run_protocol
 from dava_sim.env import ToolUseEnv
 from dava_sim.expert import EPISODE_LENGTH, run_episode
 from dava_sim.layouts import MOTIONS

@@ -54,3 +54,22 @@ def test_dava_eval_writes_a_video_without_mujoco_gl_set(tmp_path) -> None:
          "--out", str(out), "--quiet"], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (out / "videos" / "picking_trial000.mp4").stat().st_size > 0
+
+
+def test_heatmap_tints_where_each_head_looks_in_its_colour() -> None:
+    from dava_core.evaluation.rollout_video import overlay_heatmaps
+
+    frame = np.full((64, 64, 3), 100, np.uint8)
+    maps = np.zeros((2, 8, 8), np.float32)
+    maps[0, 1, 1] = 1.0  # head 0: top-left cell
+    maps[1, 6, 6] = 1.0  # head 1: bottom-right cell
+    out = overlay_heatmaps(frame, maps).astype(int)
+    for head, (r, c) in enumerate([(12, 12), (52, 52)]):
+        tint = out[r, c] - 100
+        colour = np.asarray(HEAD_COLOURS[head]) - 100
+        assert np.sign(tint).tolist() == np.sign(colour).tolist(), (head, tint)
+    assert (out[32, 0] == 100).all()  # nowhere near a peak: untouched
+    np.testing.assert_array_equal(overlay_heatmaps(frame, None), frame)
+    # the points are drawn on top, with each head's number
+    pts = overlay_points(frame, np.array([[0.2, 0.2], [0.8, 0.8]]), heatmaps=maps)
+    assert pts.shape == frame.shape and not np.array_equal(pts, overlay_heatmaps(frame, maps))

@@ -1,11 +1,11 @@
 """Closed-loop evaluation in MuJoCo: policies, rollouts, verdicts, videos, ``dava-eval``.
 
 ``policy`` wraps a checkpoint as a step-wise policy; ``rollout`` runs batched trials and the
-evaluation protocol; ``rollout_outcome`` judges a trial and names its failure; ``rollout_video``
-draws the attention on the frames; ``attention_record`` keeps per-step head coordinates next to
-the targets' projections; ``success_curve`` is the training-time closed-loop callback;
-``label_oracle`` replays a dataset's labels; ``expert_policy`` the scripted expert as a policy;
-``evaluate_cli`` is ``dava-eval``.
+evaluation protocol, ``results`` holds what they return; ``rollout_outcome`` judges a trial and
+names its failure; ``rollout_video`` draws the attention on the frames; ``attention_record``
+keeps per-step head coordinates next to the targets' projections; ``success_curve`` is the
+training-time closed-loop callback; ``label_oracle`` replays a dataset's labels;
+``expert_policy`` the scripted expert as a policy; ``evaluate_cli`` is ``dava-eval``.
 
 May import: ``data``, ``models``, :mod:`dava_sim`, and ``experiments.tracking`` lazily, for
 ``dava-eval --run-id``. Never ``training``.

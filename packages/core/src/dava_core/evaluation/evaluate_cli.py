@@ -28,7 +28,8 @@ from typing import Any
 
 from dava_sim.layouts import MOTIONS, Layout, LayoutError, load_layout_set
 
-from dava_core.evaluation.rollout import JOINT_DIM, EvalResult, run_protocol
+from dava_core.evaluation.results import EvalResult
+from dava_core.evaluation.rollout import JOINT_DIM, run_protocol
 
 DEFAULT_SEED = 1000  # = eval.seed of the Hydra config (conf/eval/default.yaml)
 CHECKPOINT_NAME = "last.ckpt"
@@ -186,8 +187,7 @@ def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, in
     if args.run_id:
         ckpt = download_checkpoint(args.run_id, tmp, args.artifact_path, args.tracking_uri)
     policy = load_policy(ckpt, device=args.device, joint_dim=JOINT_DIM)
-    size = policy.module.hparams.get("image_size") or (64, 64)
-    return policy, (int(size[0]), int(size[1]))
+    return policy, policy.image_size
 
 
 def evaluate_from_args(args: argparse.Namespace) -> EvalResult:

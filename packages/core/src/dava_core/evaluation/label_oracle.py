@@ -28,7 +28,8 @@ import numpy as np
 from dava_sim.layouts import Layout
 
 from dava_core.data.datamodule import DemoDataModule
-from dava_core.evaluation.rollout import JOINT_DIM, EvalResult, default_horizon, evaluate
+from dava_core.evaluation.results import EvalResult
+from dava_core.evaluation.rollout import JOINT_DIM, default_horizon, evaluate
 
 
 class ReplayPolicy:

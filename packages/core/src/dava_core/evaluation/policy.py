@@ -67,6 +67,12 @@ class ModelPolicy:
         self._state: Any = None
         self._batch: int | None = None
 
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(H, W) of the images the checkpoint was trained on (the evaluator renders these)."""
+        size = self.module.hparams.get("image_size") or (64, 64)
+        return int(size[0]), int(size[1])
+
     def reset(self, batch_size: int) -> None:
         self._batch = int(batch_size)
         with torch.no_grad():

@@ -374,7 +374,7 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
 def failure_frame(used: pd.DataFrame) -> pd.DataFrame:
     """Failure reasons per (motion, model): ``reason count, ...`` summed over seeds, from the
     runs' ``failure/<motion>/<reason>`` metrics; "—" where nothing failed or nothing ran."""
-    from dava_core.evaluation.rollout import FAILURE_PREFIX
+    from dava_core.evaluation.results import FAILURE_PREFIX
 
     data = {}
     for model, label in COLUMNS:
