@@ -137,7 +137,8 @@ def test_perturbed_demos_per_layout(tmp_path: Path) -> None:
     # observed joints lag the command by the servo only, unless the command was perturbed:
     # the perturbed demos leave their labels by more than the clean validation demo does
     lag = [np.abs(e.joint[1:, :7] - e.action[:-1, :7]).max() for e in train]
-    clean_lag = np.abs(ds.splits["val"][0].joint[1:, :7] - ds.splits["val"][0].action[:-1, :7]).max()
+    val = ds.splits["val"][0]
+    clean_lag = np.abs(val.joint[1:, :7] - val.action[:-1, :7]).max()
     assert min(lag) > clean_lag, (lag, clean_lag)
     again = collect(dataclasses_replace(cfg, out=tmp_path / "m.h5"), progress=False)
     assert array_checksum(path) == array_checksum(again)

@@ -277,7 +277,7 @@ class ActionNoise:
         return (target + gate * self.offset).astype(np.float32)
 
 
-def _noise_gate(expert: "ScriptedExpert", frame: int) -> float:
+def _noise_gate(expert: ScriptedExpert, frame: int) -> float:
     """1 when no precise phase is planned within NOISE_LOOKAHEAD frames of ``frame``, else 0."""
     last = min(frame + NOISE_LOOKAHEAD, len(expert._phases) - 1)
     ahead = expert._phases[frame:last + 1]
