@@ -51,8 +51,14 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
     if model == "active_layered":
         m = cfg.model
         assert (m.q_dim, m.v_dim, m.heads, m.shared_hidden, m.modal_hidden) == (10, 10, 4, 20, 30)
-        assert (m.alpha_feat, m.alpha_coord, m.alpha_joint) == (0.001, 0.0001, 0.9)
         assert (m.query, m.predictor) == ("active", "layered")
+        # the paper's loss weights under the paper preset; the quick recipe drops the attention
+        # terms for the attention family only (conf/recipe/quick/<model>.yaml)
+        paper = _compose("config", [f"model={model}", "experiment=paper"], tmp_path).model
+        assert (paper.alpha_feat, paper.alpha_coord, paper.alpha_joint) == (0.001, 0.0001, 0.9)
+        assert (m.alpha_feat, m.alpha_coord, m.alpha_joint) == (0.0, 0.0, 0.9)
+    if model == "fcn_attention":  # a baseline keeps its own losses in every preset
+        assert cfg.model.alpha_coord == 0.1
 
 
 @pytest.mark.parametrize("sweep", ["table1", "table1_slurm"])

@@ -12,6 +12,8 @@ defaults:
   - paths: default
   - _self_
   - experiment: quick
+  # per-model settings of a preset (recipe/<preset>/<model>.yaml merged into model.*), if any
+  - optional recipe@model: ${experiment}/${model}
 
 seed: 0
 preset: ???          # set by the experiment preset (smoke | quick | paper)
