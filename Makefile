@@ -34,7 +34,10 @@ DATA := data/tooluse.h5
 # interruption), then the report, which is written even when a job failed (failed runs are
 # listed as excluded); the sweep's exit status is kept. `make table TABLE_PRESET=smoke`: the
 # whole chain on a tiny dataset in about a minute (numbers meaningless).
+# `make table TABLE_OVERRIDES=tracking.skip_finished=false` retrains every cell at the current
+# commit (the report then uses the newest FINISHED run per cell: a table of one commit).
 TABLE_PRESET ?= quick
+TABLE_OVERRIDES ?=
 TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
 COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --image-size 32
 TABLE_COLLECT = $(or $(COLLECT_$(TABLE_PRESET)),--out "$$home/$(DATA)")
@@ -46,7 +49,7 @@ table: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
 	$(BIN)/dava-collect $(TABLE_COLLECT) --skip-existing --quiet || exit $$?; \
 	$(BIN)/dava-train --multirun --config-dir sweeps --config-name table1 \
-	  experiment=$(TABLE_PRESET) seed=0; status=$$?; \
+	  experiment=$(TABLE_PRESET) seed=0 $(TABLE_OVERRIDES); status=$$?; \
 	$(BIN)/dava-view $(TABLE_DATA) --sheet "$$home/reports/dataset/contact_sheet_$(TABLE_PRESET).png" || exit $$?; \
 	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \
 	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \

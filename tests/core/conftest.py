@@ -44,9 +44,12 @@ def attrs(size: int = 16) -> dict:
 
 
 def write_synth(directory: Path, lengths=(12, 8, 10), val_lengths=(9,), size: int = 16,
-                j: int = 8, name: str = "demo.h5") -> Path:
-    train = [synth_episode(i, t, size, j) for i, t in enumerate(lengths)]
-    val = [synth_episode(100 + i, t, size, j) for i, t in enumerate(val_lengths)]
+                j: int = 8, name: str = "demo.h5", motions=("picking",)) -> Path:
+    """Episode i of each split has motion ``motions[i % len(motions)]``."""
+    train = [synth_episode(i, t, size, j, motions[i % len(motions)])
+             for i, t in enumerate(lengths)]
+    val = [synth_episode(100 + i, t, size, j, motions[i % len(motions)])
+           for i, t in enumerate(val_lengths)]
     return write_dataset(Path(directory) / name, attrs(size), {"train": train, "val": val})
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from dava_core.models.attention import position_grid
+from dava_core.models.attention import SpatialAttention, position_grid
 from dava_core.models.loss import LossConfig, bidirectional_loss
 from dava_core.models.model import VARIANTS, ModelConfig, VisuomotorAttentionModel
 from dava_core.models.predictor import LayeredPredictor, SinglePredictor
@@ -57,6 +57,34 @@ def test_position_grid_is_pixel_centres_x_col_y_row() -> None:
     assert torch.allclose(g[0], torch.tensor([0.125, 0.25]))
     assert torch.allclose(g[3], torch.tensor([0.875, 0.25]))  # row 0, last column
     assert torch.allclose(g[4], torch.tensor([0.125, 0.75]))  # row 1
+
+
+def test_cosine_attention_bounds_the_logits_and_ignores_scale() -> None:
+    """Unbounded, K.Q grows until the heatmap is one-hot; normalised, |logit| <= 1/tau."""
+    g = torch.Generator().manual_seed(0)
+    n, q, p = 4, 10, 64
+    key, value = torch.randn(B, n, q, p, generator=g), torch.randn(B, n, p, 10, generator=g)
+    query = torch.randn(B, n, q, generator=g)
+    plain = SpatialAttention(n, q, 10, temperature=1.0)
+    assert plain(key * 100, value, query * 100, (8, 8)).heatmap.amax(-1).min() > 0.999
+    cos = SpatialAttention(n, q, 10, temperature=0.1, normalize=True)
+    small = cos(key, value, query, (8, 8))
+    big = cos(key * 100, value, query * 100, (8, 8))
+    torch.testing.assert_close(small.heatmap, big.heatmap)  # only directions count
+    # the sharpest heatmap a logit range of [-10, 10] allows over 64 cells
+    bound = torch.tensor(10.0).exp() / (torch.tensor(10.0).exp() + 63 * torch.tensor(-10.0).exp())
+    assert (big.heatmap.amax(-1) <= bound + 1e-6).all()
+    assert (big.heatmap.amin(-1) > 0).all()  # every cell keeps a gradient
+
+
+def test_cosine_attention_is_a_model_config_switch() -> None:
+    plain, cos = make("active_layered"), make("active_layered", attention_normalize=True,
+                                                attention_temperature=0.1)
+    assert not plain.attention.normalize and cos.attention.normalize
+    # same parameters (same seed), different heatmaps
+    for a, b in zip(plain.parameters(), cos.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+    assert not torch.allclose(plain(*inputs())["heatmaps"], cos(*inputs())["heatmaps"])
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -17,6 +17,10 @@ logs it during training (``eval.attention_probe_every_n_epochs``), at step = epo
     attention/tool_r2        the same for the tool blade
     attention/heads_on_scene heads whose median distance to some target is within 0.1
     attention/peak           mean heatmap maximum (1: one-hot on one cell, 1/P: uniform)
+
+The callback also logs ``choice/onset_r2`` (:mod:`dava_core.analysis.motion_choice`): whether
+the first commands follow the layout at all. That one needs no attention, so it is logged for
+every model, Vanilla FCN included.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import numpy as np
 import torch
 from dava_sim.dataset import Episode
 
+from dava_core.analysis.motion_choice import ONSET_METRIC, onset_r2
 from dava_core.data.normalize import Normalizer
 
 TARGETS = ("gripper_tip", "object", "tool_blade", "tool_handle")
@@ -168,8 +173,9 @@ def probe_metrics(module: torch.nn.Module, episodes: Sequence[Episode]) -> dict[
 
 
 class AttentionProbeCallback(L.Callback):
-    """Every ``every_n_epochs`` epochs (and after the last) log :func:`probe_metrics` on the
-    dataset's episodes (train and val). A model without attention coordinates is skipped."""
+    """Every ``every_n_epochs`` epochs (and after the last) log :func:`probe_metrics` and
+    ``choice/onset_r2`` on the dataset's episodes (train and val). A model without attention
+    coordinates gets the onset probe only."""
 
     def __init__(self, data_path: str, every_n_epochs: int, max_episodes: int = 48) -> None:
         if every_n_epochs < 1:
@@ -182,7 +188,12 @@ class AttentionProbeCallback(L.Callback):
         self.every = int(every_n_epochs)
         self.history: list[dict[str, float]] = []
         # an R^2 needs a few layouts; a dataset without projections has nothing to probe
-        self.enabled = len(self.episodes) >= 3 and bool(available_targets(self.episodes))
+        self.attention = len(self.episodes) >= 3 and bool(available_targets(self.episodes))
+        self.onset = len({ep.motion for ep in self.episodes}) >= 2
+
+    @property
+    def enabled(self) -> bool:
+        return self.attention or self.onset
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: torch.nn.Module) -> None:
         done = trainer.current_epoch + 1
@@ -192,14 +203,20 @@ class AttentionProbeCallback(L.Callback):
         if not self.enabled:
             return
         was_training = pl_module.training
+        metrics: dict[str, float] = {}
         try:
             with torch.autocast(pl_module.device.type, enabled=False):
-                metrics = probe_metrics(pl_module, self.episodes)
-        except NoAttentionError:  # Vanilla FCN: nothing to probe
-            self.enabled = False
-            return
+                if self.attention:
+                    try:
+                        metrics.update(probe_metrics(pl_module, self.episodes))
+                    except NoAttentionError:  # Vanilla FCN: no heads to probe
+                        self.attention = False
+                if self.onset:
+                    metrics[ONSET_METRIC] = onset_r2(pl_module, self.episodes)
         finally:
             pl_module.train(was_training)
+        if not metrics:
+            return
         epoch = trainer.current_epoch
         self.history.append({"epoch": float(epoch), **metrics})
         for logger in trainer.loggers:

@@ -102,6 +102,7 @@ class ModelConfig:
     shared_input: str | None = None  # previous | current
     single_hidden: int | None = None
     attention_temperature: float | None = None  # softmax(K.Q / tau)
+    attention_normalize: bool | None = None  # cosine logits: K and Q L2-normalised first
     query_init_std: float | None = None
     fcn_padding: str | None = None  # zeros | replicate
     # -- the existing models: dava_baselines VanillaFCNConfig / FCNAttentionConfig

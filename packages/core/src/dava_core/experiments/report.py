@@ -301,13 +301,16 @@ def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
 
 
 PROBE_METRIC = "attention/object_r2"
+ONSET_METRIC = "choice/onset_r2"  # dava_core.analysis.motion_choice (kept in step by a test)
 
 
 def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
                          metric: str = tr.VAL_LOSS_JOINT) -> bool:
     """Left: ``metric`` against epoch; then the attention probe's bottle R^2
     (``attention/object_r2``, :mod:`dava_core.analysis.attention_targets`: 0 = the heads cannot tell
-    where the bottle is); then one panel per motion with the closed-loop success curve
+    where the bottle is, solid) and the onset probe (``choice/onset_r2``,
+    :mod:`dava_core.analysis.motion_choice`: <= 0 = the same start whatever the layout, dashed);
+    then one panel per motion with the closed-loop success curve
     (``val_success/<motion>/rate``, :mod:`dava_core.evaluation.success_curve`) where runs logged
     it. One colour per model, one line per seed. False (and no file) when nothing was logged."""
     import matplotlib
@@ -332,11 +335,13 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
                 axes[0].plot([m.step for m in hist], [m.value for m in hist], color=f"C{i}",
                              alpha=0.8, label=labels[model] if first else None)
                 first, drawn = False, True
-            h = sorted(client.get_metric_history(r.run_id, PROBE_METRIC), key=lambda m: m.step)
-            if h:
-                probe_ax.plot([m.step + 1 for m in h], [m.value for m in h], ".-", ms=3,
-                              color=f"C{i}", alpha=0.8)
-                probed = True
+            for key, style in ((PROBE_METRIC, ".-"), (ONSET_METRIC, ".--")):
+                h = sorted(client.get_metric_history(r.run_id, key), key=lambda m: m.step)
+                if h:
+                    # the onset R^2 is unbounded below; clipped at -0.05 to share the axis
+                    probe_ax.plot([m.step + 1 for m in h], [max(m.value, -0.05) for m in h],
+                                  style, ms=3, color=f"C{i}", alpha=0.8)
+                    probed = True
             for ax, motion in zip(axes[1:], motions, strict=True):
                 h = sorted(client.get_metric_history(r.run_id, success_curve_metric(motion)),
                            key=lambda m: m.step)
@@ -351,7 +356,8 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
             axes[0].set_yscale("log")
         axes[0].set_title("Validation joint loss (one line per seed)")
         axes[0].legend(fontsize=8)
-        probe_ax.set_title("Attention: bottle position R$^2$ (first frame)", fontsize=10)
+        probe_ax.set_title("Probes: bottle R$^2$ from the heads (solid),\n"
+                           "onset R$^2$: the start follows the layout (dashed)", fontsize=9)
         probe_ax.set_xlabel("epoch")
         probe_ax.set_ylim(-0.05, 1.05)
         if not probed:

@@ -14,6 +14,13 @@ The temperature ``tau``: the paper prints sqrt(P) (8 on the 8x8 map) but not the
 K and Q it was tuned with. With Keras-like initialisation the logits K.Q/8 start at ~0.1, every
 heatmap is near uniform and the heads never find a 4-pixel blob; with tau = 1 they do (the
 learnability test, tests/core/test_learnability.py). ``temperature=None`` gives sqrt(P).
+
+``normalize=True`` (cosine attention) divides K (per cell) and Q by their L2 norms first, so the
+logits lie in [-1/tau, 1/tau]. Why: unbounded, K and Q grow under a high learning rate until
+the softmax is one-hot (measured on trained Active+Layered models: key norms 40-430, logit
+ranges 100-90000), the heatmap's gradient vanishes and the head stays on one cell for good.
+With tau = 0.1 a head can still put ~0.99 of its mass on one cell of an 8x8 map, and the
+cosine always keeps a gradient.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ import math
 from typing import NamedTuple
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 
@@ -48,13 +56,14 @@ class SpatialAttention(nn.Module):
     """
 
     def __init__(self, heads: int, q_dim: int, v_dim: int,
-                 temperature: float | None = 1.0) -> None:
+                 temperature: float | None = 1.0, normalize: bool = False) -> None:
         super().__init__()
         if temperature is not None and temperature <= 0:
             raise ValueError(f"attention temperature must be > 0 (or None: sqrt(P)), "
                              f"got {temperature}")
         self.heads, self.q_dim, self.v_dim = heads, q_dim, v_dim
         self.temperature = temperature
+        self.normalize = normalize
         self._grid: dict[tuple, Tensor] = {}
 
     def grid(self, h: int, w: int, ref: Tensor) -> Tensor:
@@ -78,6 +87,8 @@ class SpatialAttention(nn.Module):
         """key ``(..., N, q, P)``, value ``(..., N, P, v)``, query ``(..., N, q)``."""
         p = key.shape[-1]
         tau = math.sqrt(p) if self.temperature is None else self.temperature
+        if self.normalize:  # cosine similarity: |logit| <= 1 / tau
+            key, query = F.normalize(key, dim=-2), F.normalize(query, dim=-1)
         logits = (query.unsqueeze(-2) @ key).squeeze(-2) / tau  # (..., N, P)
         m = torch.softmax(logits, dim=-1)
         feat = (m.unsqueeze(-2) @ value).squeeze(-2)  # (..., N, v)

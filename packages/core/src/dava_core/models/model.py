@@ -60,6 +60,7 @@ class ModelConfig(PlainConfig):
     # Left open by the paper (docs/models.md): the softmax temperature (null = sqrt(P), as
     # printed; 1 lets the heads find small objects) and the spread of the initial queries.
     attention_temperature: float | None = 1.0
+    attention_normalize: bool = False  # cosine logits in [-1/tau, 1/tau] (attention.py)
     query_init_std: float = 1.0
     fcn_padding: Literal["zeros", "replicate"] = "zeros"  # FCN1/FCN2 border padding
 
@@ -94,7 +95,8 @@ class VisuomotorAttentionModel(nn.Module):
                    padding_mode=cfg.fcn_padding)
         self.fcn_key = FCN(n * cfg.q_dim, **fcn)  # FCN1 -> K
         self.fcn_value = FCN(n * cfg.v_dim, **fcn)  # FCN2 -> V
-        self.attention = SpatialAttention(n, cfg.q_dim, cfg.v_dim, cfg.attention_temperature)
+        self.attention = SpatialAttention(n, cfg.q_dim, cfg.v_dim, cfg.attention_temperature,
+                                          cfg.attention_normalize)
         feat_dim, coord_dim = n * cfg.v_dim, n * 2
         self.predictor: LayeredPredictor | SinglePredictor
         if cfg.predictor == "layered":

@@ -16,6 +16,7 @@ shared_hidden: 20
 shared_input: previous        # eq. 5 as printed: h_modal^{t-1}
 single_hidden: 50             # the single predictor's LSTM (not in the paper)
 attention_temperature: 1.0    # softmax(K.Q / tau); the paper prints sqrt(HW) = 8 (docs/models.md)
+attention_normalize: false    # true: cosine logits in [-1/tau, 1/tau], never one-hot (docs/models.md)
 query_init_std: 1.0           # spread of the initial per-head queries (docs/models.md)
 fcn_padding: zeros            # FCN1/FCN2 border padding: zeros | replicate (docs/models.md)
 alpha_feat: 0.001
