@@ -25,6 +25,7 @@ every model, Vanilla FCN included.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -212,7 +213,11 @@ class AttentionProbeCallback(L.Callback):
                     except NoAttentionError:  # Vanilla FCN: no heads to probe
                         self.attention = False
                 if self.onset:
-                    metrics[ONSET_METRIC] = onset_r2(pl_module, self.episodes)
+                    try:
+                        metrics[ONSET_METRIC] = onset_r2(pl_module, self.episodes)
+                    except ValueError as exc:  # e.g. every start identical: nothing to probe
+                        warnings.warn(f"onset probe off: {exc}", stacklevel=1)
+                        self.onset = False
         finally:
             pl_module.train(was_training)
         if not metrics:
