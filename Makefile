@@ -58,10 +58,12 @@ table: install
 
 # Table II (which head follows which target), the LSTM-state PCA (Fig. 9) and the generalisation
 # tests (untrained tools, distractors, relocation) for the models of the last `make table`.
+# dava-generalise runs first: its MLflow runs record the commit and whether the tree is dirty, and
+# the other two write tracked report files.
 analysis: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
-	$(BIN)/dava-roles --experiment $(TABLE_EXPERIMENT) --data $(TABLE_DATA) --trials 10 || exit $$?; \
 	$(BIN)/dava-generalise --experiment $(TABLE_EXPERIMENT) --trials 10 --quiet || exit $$?; \
+	$(BIN)/dava-roles --experiment $(TABLE_EXPERIMENT) --data $(TABLE_DATA) --trials 10 || exit $$?; \
 	run=$$($(BIN)/python -c "from dava_core.analysis.lstm_pca import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
 	$(BIN)/dava-pca --run-id $$run --out "$$home/reports/$(TABLE_EXPERIMENT)/lstm_pca.png"
 
