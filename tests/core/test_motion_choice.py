@@ -88,13 +88,6 @@ def test_runs_on_a_real_model(episodes) -> None:
     assert np.isfinite(r2) and r2 <= 1.0
 
 
-def test_the_report_draws_the_metric_the_probe_logs() -> None:
-    from dava_core.analysis.motion_choice import ONSET_METRIC
-    from dava_core.experiments.report import ONSET_METRIC as drawn
-
-    assert drawn == ONSET_METRIC
-
-
 def test_probe_callback_logs_the_onset_for_a_model_without_attention(tmp_path,
                                                                      make_dataset) -> None:
     """Vanilla FCN has no heads: the callback still logs choice/onset_r2 in a real fit."""

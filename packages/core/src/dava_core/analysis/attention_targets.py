@@ -90,8 +90,7 @@ def teacher_forced_attention(module: torch.nn.Module, episodes: Sequence[Episode
     dev = next(module.parameters()).device
     out, peaks = [], []
     for ep in episodes:
-        img = Normalizer.normalize_image(torch.from_numpy(np.ascontiguousarray(ep.image)))
-        jn = torch.from_numpy(norm.normalize_joint_np(ep.joint).astype(np.float32))
+        img, jn = norm.model_inputs(ep.image, ep.joint)
         res = module.model(img.unsqueeze(0).to(dev), jn.unsqueeze(0).to(dev))
         if "coords" not in res:
             raise NoAttentionError(f"model {type(module.model).__name__} returns no attention "

@@ -46,9 +46,7 @@ def onset_displacements(module: torch.nn.Module, episodes: Sequence[Episode], st
     pred, demo = [], []
     for ep in episodes:
         k = min(steps, ep.length)
-        img = Normalizer.normalize_image(torch.from_numpy(np.ascontiguousarray(ep.image[:k])))
-        held = np.repeat(ep.joint[:1], k, axis=0)
-        jn = torch.from_numpy(norm.normalize_joint_np(held).astype(np.float32))
+        img, jn = norm.model_inputs(ep.image[:k], np.repeat(ep.joint[:1], k, axis=0))
         out = module.model(img.unsqueeze(0).to(dev), jn.unsqueeze(0).to(dev))["joint"][0]
         out = out.float().cpu().numpy()
         act = norm.normalize_joint_np(ep.action[:k])

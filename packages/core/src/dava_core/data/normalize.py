@@ -100,6 +100,12 @@ class Normalizer(nn.Module):
         jmin, scale = self._np_stats()
         return (np.asarray(joint, dtype=np.float64) - self.lo) / scale + jmin
 
+    def model_inputs(self, image: np.ndarray, joint: np.ndarray) -> tuple[Tensor, Tensor]:
+        """Raw arrays -> model inputs: uint8 image ``(..., H, W, 3)`` -> float32
+        ``(..., 3, H, W)`` in [0, 1]; joints ``(..., J)`` -> normalised float32."""
+        img = self.normalize_image(torch.from_numpy(np.ascontiguousarray(image)))
+        return img, torch.from_numpy(self.normalize_joint_np(joint).astype(np.float32))
+
     def _np_stats(self) -> tuple[np.ndarray, np.ndarray]:
         jmin = self.joint_min.detach().cpu().numpy().astype(np.float64)
         jmax = self.joint_max.detach().cpu().numpy().astype(np.float64)

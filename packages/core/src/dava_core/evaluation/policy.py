@@ -95,8 +95,7 @@ class ModelPolicy:
              ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         image, joint = np.asarray(image), np.asarray(joint)
         self._check(image, joint)
-        img = Normalizer.normalize_image(torch.from_numpy(np.ascontiguousarray(image)))
-        jn = torch.from_numpy(self.normalizer.normalize_joint_np(joint).astype(np.float32))
+        img, jn = self.normalizer.model_inputs(image, joint)
         out, self._state = self.model.step(img.to(self.device), jn.to(self.device), self._state)
         next_norm = out["joint"].detach().cpu().numpy()
         next_raw = self.normalizer.denormalize_joint_np(next_norm).astype(np.float32)

@@ -301,7 +301,6 @@ def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
 
 
 PROBE_METRIC = "attention/object_r2"
-ONSET_METRIC = "choice/onset_r2"  # dava_core.analysis.motion_choice (kept in step by a test)
 
 
 def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
@@ -318,6 +317,7 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from dava_core.analysis.motion_choice import ONSET_METRIC
     from dava_core.evaluation.success_curve import success_curve_metric
 
     motions = [m for m, _ in ROWS]
