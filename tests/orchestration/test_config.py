@@ -57,6 +57,9 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
         paper = _compose("config", [f"model={model}", "experiment=paper"], tmp_path).model
         assert (paper.alpha_feat, paper.alpha_coord, paper.alpha_joint) == (0.001, 0.0001, 0.9)
         assert (m.alpha_feat, m.alpha_coord, m.alpha_joint) == (0.0, 0.0, 0.9)
+        # cpu takes quick's recipe files (conf/recipe/cpu/<model>.yaml includes them)
+        cpu = _compose("config", [f"model={model}", "experiment=cpu"], tmp_path).model
+        assert (cpu.alpha_feat, cpu.alpha_coord, cpu.alpha_joint) == (0.0, 0.0, 0.9)
     if model == "fcn_attention":  # a baseline keeps its own losses in every preset
         assert cfg.model.alpha_coord == 0.1
 

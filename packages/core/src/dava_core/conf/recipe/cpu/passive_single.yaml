@@ -1,3 +1,4 @@
-# The quick recipe's model settings for this model (merged into model.*; docs/models.md).
-alpha_feat: 0.0   # the bi-directional attention terms collapse the heads at lr 3e-3
-alpha_coord: 0.0
+# The cpu preset uses the quick recipe's model settings (docs/models.md).
+defaults:
+  - /recipe/quick/passive_single@_here_
+  - _self_
