@@ -120,6 +120,27 @@ def test_joint_dropout_holds_whole_sequences_at_their_first_frame(make_dataset) 
     assert torch.equal(always["joint_in"], batch["joint"][:, :1].expand_as(batch["joint"]))
 
 
+def test_joint_hold_steps_holds_only_a_prefix(make_dataset) -> None:
+    """With joint_hold_steps=k a dropped sequence is held for its first 1..k steps, then its
+    demonstrated joints return; the targets never change."""
+    dm = DemoDataModule(make_dataset(lengths=(12, 12, 12, 12)), batch_size=4, shuffle=False)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    k = 4
+    spans = set()
+    for seed in range(8):
+        out = augment_batch(batch, AugmentConfig(joint_dropout=1.0, joint_hold_steps=k),
+                            torch.Generator().manual_seed(seed))
+        assert torch.equal(out["target"], batch["target"])
+        for i in range(4):
+            same = (out["joint_in"][i] == batch["joint"][i, :1]).all(-1)  # (T,)
+            span = int(same.long().cumprod(0).sum())  # leading steps equal to frame 0
+            assert 1 <= span <= k
+            torch.testing.assert_close(out["joint_in"][i, span:], batch["joint"][i, span:])
+            spans.add(span)
+    assert len(spans) > 1  # the prefix length is drawn, not fixed
+
+
 def test_wrong_schema_version_is_a_clear_error(make_dataset) -> None:
     path = make_dataset()
     with h5py.File(path, "r+") as f:

@@ -88,6 +88,28 @@ def test_cosine_attention_is_a_model_config_switch() -> None:
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_query_norm_fixes_every_heads_query_norm(name: str) -> None:
+    """Unbounded, a trained Active MLP's queries reach norms of 50-170 (one-hot heatmaps);
+    with ``query_norm`` only the direction is learned, at every step and in both sources."""
+    model = make(name, query_norm=3.0)
+    img, joint = inputs()
+    with torch.no_grad():
+        with_big_weights = make(name, query_norm=3.0)
+        for p in with_big_weights.query.parameters():
+            p.mul_(50.0)  # what lr 3e-3 does to the MLP, at once
+        for m in (model, with_big_weights):
+            norms = m(img, joint)["query"].norm(dim=-1)  # (B, T, N)
+            torch.testing.assert_close(norms, torch.full_like(norms, 3.0))
+    free = make(name)
+    with torch.no_grad():
+        for p in free.query.parameters():
+            p.mul_(50.0)
+        assert free(img, joint)["query"].norm(dim=-1).min() > 10.0  # unbounded by default
+    with pytest.raises(ValueError, match="query_norm must be > 0"):
+        make(name, query_norm=0.0)
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_query_depends_on_shared_state_only_when_active(name: str) -> None:
     model = make(name)
     img, joint = inputs(t=1)

@@ -100,6 +100,9 @@ def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Pat
 @pytest.mark.parametrize("overrides, message", [
     (["model.rnn_units=64"], "model.rnn_units does not apply to model 'active_layered'"),
     (["model.heads=0"], "model.heads must be > 0, got 0"),
+    (["model.query_norm=0"], "model.query_norm must be > 0, got 0"),
+    (["model=vanilla_fcn", "model.query_norm=3"],
+     "model.query_norm does not apply to model 'vanilla_fcn'"),
     (["model=fcn_attention", "model.strides=[2,1]"], "model 'fcn_attention': strides needs 3"),
     (["model=vanilla_fcn", "model.q_dim=3"], "model.q_dim does not apply to model 'vanilla_fcn'"),
 ])

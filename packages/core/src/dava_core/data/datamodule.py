@@ -47,7 +47,11 @@ class AugmentConfig:
     *input* joints in normalised units (targets stay clean); joint_dropout: probability that
     a sequence's input joints are all replaced by its first frame's (the neutral pose), so
     that the motion must be read from the images (teacher-forced joints reveal which motion
-    is under way after a few steps, and a model can learn to rely on them alone).
+    is under way after a few steps, and a model can learn to rely on them alone);
+    joint_hold_steps: 0 holds a dropped sequence's joints for all of it; k > 0 only for its
+    first j steps, j drawn uniformly from 1..k per sequence, the demonstrated joints after. The
+    closed loop starts like that: the arm has barely moved when the motion must be chosen, and
+    later the joints are the model's best guide to where the arm is.
     """
 
     brightness: float = 0.0
@@ -55,6 +59,7 @@ class AugmentConfig:
     image_noise: float = 0.0
     joint_noise: float = 0.0
     joint_dropout: float = 0.0
+    joint_hold_steps: int = 0
 
     @property
     def enabled(self) -> bool:
@@ -134,7 +139,11 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     if cfg.joint_dropout > 0:
         drop = torch.rand(b, generator=generator) < cfg.joint_dropout  # (B,)
         held = joint_in[:, :1].expand_as(joint_in)
-        joint_in = torch.where(drop[:, None, None], held, joint_in)
+        hold = drop[:, None].expand(b, joint_in.shape[1])  # (B, T)
+        if cfg.joint_hold_steps > 0:
+            span = torch.randint(1, int(cfg.joint_hold_steps) + 1, (b,), generator=generator)
+            hold = hold & (torch.arange(joint_in.shape[1])[None, :] < span[:, None])
+        joint_in = torch.where(hold[..., None], held, joint_in)
     if cfg.joint_noise > 0:
         noise = torch.randn(batch["joint"].shape, generator=generator) * cfg.joint_noise
         joint_in = joint_in + noise

@@ -56,6 +56,7 @@ class AugmentSettings:
     image_noise: float = 0.0  # per-pixel Gaussian std
     joint_noise: float = 0.0  # Gaussian std on the input joints (normalised units)
     joint_dropout: float = 0.0  # P(a sequence's input joints are held at its first frame)
+    joint_hold_steps: int = 0  # 0: held for the whole sequence; k: for its first 1..k steps
 
 
 @dataclass
@@ -104,6 +105,7 @@ class ModelConfig:
     attention_temperature: float | None = None  # softmax(K.Q / tau)
     attention_normalize: bool | None = None  # cosine logits: K and Q L2-normalised first
     query_init_std: float | None = None
+    query_norm: float | None = None  # every head's query rescaled to this L2 norm
     fcn_padding: str | None = None  # zeros | replicate
     # -- the existing models: dava_baselines VanillaFCNConfig / FCNAttentionConfig
     conv_filters: list[int] | None = None
@@ -258,7 +260,8 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
         raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
     _positive(t.attention_lr_scale, "trainer.attention_lr_scale")
     _positive(cfg.data.batch_size, "data.batch_size")
-    for key in ("brightness", "contrast", "image_noise", "joint_noise", "joint_dropout"):
+    for key in ("brightness", "contrast", "image_noise", "joint_noise", "joint_dropout",
+                "joint_hold_steps"):
         _positive(getattr(cfg.data.augment, key), f"data.augment.{key}", allow_zero=True)
     if cfg.data.augment.joint_dropout > 1:
         raise ConfigError(f"data.augment.joint_dropout is a probability, got "
@@ -268,7 +271,7 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     if t.gradient_clip_val is not None:
         _positive(t.gradient_clip_val, "trainer.gradient_clip_val")
     for key in ("heads", "q_dim", "v_dim", "kernel", "stride", "modal_hidden", "shared_hidden",
-                "single_hidden", "attention_temperature",
+                "single_hidden", "attention_temperature", "query_norm",
                 "kernel_size", "feat_dim", "rnn_units", "temperature",
                 "heatmap_size"):
         if getattr(m, key) is not None:

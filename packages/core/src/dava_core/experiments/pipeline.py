@@ -30,7 +30,7 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
         model=model, loss=loss, lr=float(t.lr), lr_schedule=str(t.lr_schedule),
         lr_min_ratio=float(t.lr_min_ratio), attention_lr_scale=float(t.attention_lr_scale),
         batch_size=int(cfg.data.batch_size),
-        augment={k: float(v) for k, v in cfg.data.augment.items()},
+        augment=dict(cfg.data.augment),
         bucket_by_length=bool(cfg.data.bucket_by_length),
         gradient_clip_val=t.gradient_clip_val,
         checkpoint_every_n_epochs=int(t.checkpoint_every_n_epochs),

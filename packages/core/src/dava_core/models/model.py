@@ -62,6 +62,10 @@ class ModelConfig(PlainConfig):
     attention_temperature: float | None = 1.0
     attention_normalize: bool = False  # cosine logits in [-1/tau, 1/tau] (attention.py)
     query_init_std: float = 1.0
+    # Every head's query rescaled to this L2 norm (null: unbounded, as printed). The Active MLP's
+    # output otherwise grows to norm 50-170 under lr 3e-3 (Passive queries stay at 3-4.5) and
+    # every heatmap turns one-hot on a fixed cell (docs/models.md, "query norm").
+    query_norm: float | None = None
     fcn_padding: Literal["zeros", "replicate"] = "zeros"  # FCN1/FCN2 border padding
 
     def __post_init__(self) -> None:
@@ -74,6 +78,8 @@ class ModelConfig(PlainConfig):
                              f"{self.attention_temperature}")
         if self.query_init_std < 0:
             raise ValueError(f"query_init_std must be >= 0, got {self.query_init_std}")
+        if self.query_norm is not None and self.query_norm <= 0:
+            raise ValueError(f"query_norm must be > 0 or null (unbounded), got {self.query_norm}")
 
 
 VARIANTS: dict[str, ModelConfig] = {
@@ -106,7 +112,7 @@ class VisuomotorAttentionModel(nn.Module):
             self.predictor = SinglePredictor(feat_dim, coord_dim, joint_dim, cfg.single_hidden)
         qcls = ActiveQuery if cfg.query == "active" else PassiveQuery
         self.query = qcls(self.predictor.query_state_dim, n, cfg.q_dim, hidden=cfg.query_hidden,
-                          bias_std=cfg.query_init_std)
+                          bias_std=cfg.query_init_std, norm=cfg.query_norm)
         self.apply(keras_init)
         self.query.reset_query_bias()  # after keras_init, which zeroes every bias
 

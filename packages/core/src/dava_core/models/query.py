@@ -6,6 +6,12 @@ That bias is drawn N(0, bias_std^2) (default 1, as Passive's query): with the ze
 Keras-like init every head's query is exactly 0 at t = 0 and 1 and ~0.01 after, all heatmaps
 are uniform and the heads, identical, stay identical.
 Passive: one learned query per head, independent of the model's state.
+
+``norm`` (either source): each head's query is rescaled to that L2 norm, so only its direction
+is learned. Why: unbounded, the Active MLP's output grows to norms of 50-170 under lr 3e-3
+(trained Active+Layered; Passive queries stay at 3-4.5), the logits reach ranges of 1000-12000
+and every heatmap is one-hot on a fixed cell with no gradient left. The keys stay free, so a
+head can still be as sharp as the image calls for.
 """
 
 from __future__ import annotations
@@ -13,7 +19,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+def _rescale(q: Tensor, norm: float | None) -> Tensor:
+    """``(..., q_dim)`` -> the same directions at L2 norm ``norm`` (unchanged when None)."""
+    return q if norm is None else F.normalize(q, dim=-1) * norm
 
 
 class ActiveQuery(nn.Module):
@@ -22,8 +34,10 @@ class ActiveQuery(nn.Module):
     depends_on_state = True
 
     def __init__(self, state_dim: int, heads: int, q_dim: int,
-                 hidden: Sequence[int] = (300, 100, 60), bias_std: float = 1.0) -> None:
+                 hidden: Sequence[int] = (300, 100, 60), bias_std: float = 1.0,
+                 norm: float | None = None) -> None:
         super().__init__()
+        self.norm = norm
         dims = [state_dim, *hidden]
         layers: list[nn.Module] = []
         for a, b in zip(dims[:-1], dims[1:], strict=True):
@@ -42,7 +56,7 @@ class ActiveQuery(nn.Module):
             last.bias.normal_(0.0, self.bias_std)
 
     def forward(self, h: Tensor) -> Tensor:
-        return self.net(h).reshape(h.shape[0], self.heads, self.q_dim)
+        return _rescale(self.net(h).reshape(h.shape[0], self.heads, self.q_dim), self.norm)
 
 
 class PassiveQuery(nn.Module):
@@ -51,8 +65,9 @@ class PassiveQuery(nn.Module):
     depends_on_state = False
 
     def __init__(self, state_dim: int, heads: int, q_dim: int, bias_std: float = 1.0,
-                 **_: object) -> None:
+                 norm: float | None = None, **_: object) -> None:
         super().__init__()
+        self.norm = norm
         # N(0, bias_std^2): distinct heads from the start, else identical heads stay identical.
         self.query = nn.Parameter(torch.randn(heads, q_dim) * bias_std)
 
@@ -60,4 +75,4 @@ class PassiveQuery(nn.Module):
         """Nothing to redo: the query is its own parameter, untouched by the global init."""
 
     def forward(self, h: Tensor) -> Tensor:
-        return self.query.unsqueeze(0).expand(h.shape[0], -1, -1)
+        return _rescale(self.query, self.norm).unsqueeze(0).expand(h.shape[0], -1, -1)

@@ -37,7 +37,7 @@ def fit_model(
     attention_lr_scale: float = 1.0,
     batch_size: int = 5,
     joint_range: Sequence[float] = (0.1, 0.9),
-    augment: dict[str, float] | None = None,
+    augment: dict[str, float | int] | None = None,
     bucket_by_length: bool = False,
     gradient_clip_val: float | None = None,
     checkpoint_every_n_epochs: int = 1,
