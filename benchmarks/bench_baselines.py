@@ -35,12 +35,13 @@ def build(name: str, device: str) -> torch.nn.Module:
 
 
 def synthetic_batch(device: str) -> dict[str, torch.Tensor]:
-    """A dava_core.data.datamodule-shaped batch: images (B,T,3,H,W) in [0,1], normalised joints,
-    full mask."""
+    """A dava_core.data.datamodule-shaped batch: images (B,T,3,H,W) in [0,1], normalised joints
+    and command targets, full mask."""
     g = torch.Generator().manual_seed(0)
     joint = 0.1 + 0.8 * torch.rand(BATCH, STEPS, JOINTS, generator=g)
     batch = {"image": torch.rand(BATCH, STEPS, 3, SIZE, SIZE, generator=g),
              "joint": joint, "joint_in": joint,
+             "target": joint.roll(-1, dims=1),  # normalised commands (the labels)
              "mask": torch.ones(BATCH, STEPS, dtype=torch.bool),
              "neutral": torch.zeros(BATCH, STEPS, dtype=torch.bool),
              "length": torch.full((BATCH,), STEPS)}

@@ -32,6 +32,7 @@ def make_batch() -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(0)
     items = [{"image": torch.randint(0, 256, (T, H, W, 3), dtype=torch.uint8, generator=g),
               "joint": torch.rand(T, J, generator=g),
+              "target": torch.rand(T, J, generator=g),  # normalised commands (the labels)
               "neutral": torch.zeros(T, dtype=torch.bool)} for _ in range(B)]
     return Collate()(items)
 
