@@ -6,6 +6,7 @@ one loss evaluation per model on each script's own batch, at its real size."""
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import sys
 from pathlib import Path
@@ -17,6 +18,7 @@ import torch
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
+@functools.cache  # one import per script, not one per parametrised case
 def _load(name: str) -> ModuleType:
     spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCH / f"{name}.py")
     assert spec is not None and spec.loader is not None
