@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 import torch
+from dava_core.data.datamodule import Collate
 from dava_core.evaluation.policy import ModelPolicy
 from dava_core.models.registry import available_models, build_module
 
@@ -35,17 +36,15 @@ def build(name: str, device: str) -> torch.nn.Module:
 
 
 def synthetic_batch(device: str) -> dict[str, torch.Tensor]:
-    """A dava_core.data.datamodule-shaped batch: images (B,T,3,H,W) in [0,1], normalised joints
-    and command targets, full mask."""
+    """A training batch as the data module builds it: random uint8 frames, normalised joints and
+    command targets, through the data module's own ``Collate`` (so the keys cannot go stale)."""
     g = torch.Generator().manual_seed(0)
-    joint = 0.1 + 0.8 * torch.rand(BATCH, STEPS, JOINTS, generator=g)
-    batch = {"image": torch.rand(BATCH, STEPS, 3, SIZE, SIZE, generator=g),
-             "joint": joint, "joint_in": joint,
-             "target": joint.roll(-1, dims=1),  # normalised commands (the labels)
-             "mask": torch.ones(BATCH, STEPS, dtype=torch.bool),
-             "neutral": torch.zeros(BATCH, STEPS, dtype=torch.bool),
-             "length": torch.full((BATCH,), STEPS)}
-    return {k: v.to(device) for k, v in batch.items()}
+    items = [{"image": torch.randint(0, 256, (STEPS, SIZE, SIZE, 3), dtype=torch.uint8,
+                                     generator=g),
+              "joint": 0.1 + 0.8 * torch.rand(STEPS, JOINTS, generator=g),
+              "target": 0.1 + 0.8 * torch.rand(STEPS, JOINTS, generator=g),  # the labels
+              "neutral": torch.zeros(STEPS, dtype=torch.bool)} for _ in range(BATCH)]
+    return {k: v.to(device) for k, v in Collate()(items).items()}
 
 
 def _sync(device: str) -> None:

@@ -160,3 +160,17 @@ def test_missing_key_is_a_clear_error(make_dataset) -> None:
 def test_missing_file_is_a_clear_error(tmp_path) -> None:
     with pytest.raises(DatasetError, match="does not exist"):
         DemoDataModule(tmp_path / "nope.h5").setup()
+
+
+@pytest.mark.parametrize("bad", [{"joint_noise": -0.1}, {"brightness": float("nan")},
+                                 {"joint_dropout": 1.5}, {"joint_hold_steps": 2.5},
+                                 {"joint_hold_steps": -1}])
+def test_augment_config_refuses_bad_amounts(bad: dict) -> None:
+    key = next(iter(bad))
+    with pytest.raises(ValueError, match=f"augment.{key}"):
+        AugmentConfig(**bad)
+
+
+def test_augment_config_takes_a_whole_float_hold() -> None:
+    # fit_model(augment=...) callers pass plain floats; 3.0 means three steps
+    assert AugmentConfig(joint_hold_steps=3.0).joint_hold_steps == 3

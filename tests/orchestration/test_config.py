@@ -56,8 +56,11 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
         # terms for the attention family only (conf/recipe/quick/<model>.yaml)
         paper = _compose("config", [f"model={model}", "experiment=paper"], tmp_path).model
         assert (paper.alpha_feat, paper.alpha_coord, paper.alpha_joint) == (0.001, 0.0001, 0.9)
-        assert (m.alpha_feat, m.alpha_coord, m.alpha_joint) == (0.0, 0.0, 0.9)
-        # cpu takes quick's recipe files (conf/recipe/cpu/<model>.yaml includes them)
+    if model in ("active_layered", "active_single", "passive_layered", "passive_single"):
+        # every attention variant takes the shared recipe file (recipe/shared/attention_family)
+        # under quick, and cpu takes quick's (conf/recipe/cpu/<model>.yaml includes them)
+        assert (cfg.model.alpha_feat, cfg.model.alpha_coord, cfg.model.alpha_joint) == \
+            (0.0, 0.0, 0.9)
         cpu = _compose("config", [f"model={model}", "experiment=cpu"], tmp_path).model
         assert (cpu.alpha_feat, cpu.alpha_coord, cpu.alpha_joint) == (0.0, 0.0, 0.9)
     if model == "fcn_attention":  # a baseline keeps its own losses in every preset

@@ -61,6 +61,20 @@ class AugmentConfig:
     joint_dropout: float = 0.0
     joint_hold_steps: int = 0
 
+    def __post_init__(self) -> None:
+        # Refused here as well as in the Hydra config, so that `fit_model(augment=...)` callers
+        # get the same message instead of noise with a negative std or a silent no-op.
+        for key, value in asdict(self).items():
+            if not value >= 0:
+                raise ValueError(f"augment.{key} must be >= 0 (0 = off), got {value!r}")
+        if self.joint_dropout > 1:
+            raise ValueError(f"augment.joint_dropout is a probability in [0, 1], got "
+                             f"{self.joint_dropout!r}")
+        if float(self.joint_hold_steps) != int(self.joint_hold_steps):
+            raise ValueError(f"augment.joint_hold_steps counts steps (an integer), got "
+                             f"{self.joint_hold_steps!r}")
+        object.__setattr__(self, "joint_hold_steps", int(self.joint_hold_steps))  # frozen
+
     @property
     def enabled(self) -> bool:
         return any(v > 0 for v in asdict(self).values())
@@ -141,7 +155,7 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
         held = joint_in[:, :1].expand_as(joint_in)
         hold = drop[:, None].expand(b, joint_in.shape[1])  # (B, T)
         if cfg.joint_hold_steps > 0:
-            span = torch.randint(1, int(cfg.joint_hold_steps) + 1, (b,), generator=generator)
+            span = torch.randint(1, cfg.joint_hold_steps + 1, (b,), generator=generator)
             hold = hold & (torch.arange(joint_in.shape[1])[None, :] < span[:, None])
         joint_in = torch.where(hold[..., None], held, joint_in)
     if cfg.joint_noise > 0:

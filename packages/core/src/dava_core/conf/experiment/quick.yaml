@@ -4,7 +4,7 @@
 # Adam lr 3e-3 annealed by a cosine to 3e-5, gradient clipping at 1, bf16 autocast (this CPU has
 # AMX-bf16), batches of equal-length episodes, image/joint augmentation, joint dropout 0.3 (a
 # sequence's input joints held at its first frame: the motion must be read from the image), and
-# for the attention family no bi-directional attention terms (recipe/quick/<model>.yaml: at
+# for the attention family no bi-directional attention terms (recipe/shared/attention_family.yaml: at
 # 3e-3 they make every head one-hot on a fixed cell within 20 epochs). Measured on
 # Active+Layered alone, 150 epochs: picking 0/30, dragging 7/30, consecutive 1/30 on the Table I
 # layouts (the previous recipe, lr 1.5e-3 with the attention terms, 250 epochs: 0/1/0). The

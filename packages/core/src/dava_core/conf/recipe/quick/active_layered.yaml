@@ -1,3 +1,4 @@
-# The quick recipe's model settings for this model (merged into model.*; docs/models.md).
-alpha_feat: 0.0   # the bi-directional attention terms collapse the heads at lr 3e-3
-alpha_coord: 0.0
+# The quick recipe's model settings for this variant: the attention family's shared ones.
+defaults:
+  - /recipe/shared/attention_family@_here_
+  - _self_

@@ -1,0 +1,4 @@
+# The quick (and cpu) recipe's model settings for the four attention variants, in one place:
+# recipe/quick/<variant>.yaml include this file (docs/models.md, "Training recipe").
+alpha_feat: 0.0   # the bi-directional attention terms collapse the heads at lr 3e-3
+alpha_coord: 0.0
