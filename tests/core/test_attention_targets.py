@@ -85,7 +85,7 @@ def test_probe_callback_logs_every_k_epochs(tmp_path, synth_writer) -> None:
     last = probe.history[-1]
     # the synthetic episodes project only the object: no tool R^2
     assert set(last) == {"epoch", "attention/heads_on_scene", "attention/object_r2",
-                         "attention/peak"}
+                         "attention/peak", "precision/tip_cm", "precision/grasp_tip_cm"}
     assert 0 <= last["attention/heads_on_scene"] <= 4
     assert 0 < last["attention/peak"] <= 1
     assert last["attention/object_r2"] == 0.0  # the synthetic object never moves

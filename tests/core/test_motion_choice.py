@@ -101,5 +101,7 @@ def test_probe_callback_logs_the_onset_for_a_model_without_attention(tmp_path,
     fit_model("vanilla_fcn", path, tmp_path / "run", max_epochs=2, batch_size=2,
               progress_bar=False, callbacks=[probe], accelerator="cpu")
     assert [h["epoch"] for h in probe.history] == [0.0, 1.0]
-    assert set(probe.history[-1]) == {"epoch", "choice/onset_r2"}
+    # and the precision probe, which needs no attention either
+    assert set(probe.history[-1]) == {"epoch", "choice/onset_r2", "precision/tip_cm",
+                                      "precision/grasp_tip_cm"}
     assert np.isfinite(probe.history[-1]["choice/onset_r2"])

@@ -19,8 +19,10 @@ logs it during training (``eval.attention_probe_every_n_epochs``), at step = epo
     attention/peak           mean heatmap maximum (1: one-hot on one cell, 1/P: uniform)
 
 The callback also logs ``choice/onset_r2`` (:mod:`dava_core.analysis.motion_choice`): whether
-the first commands follow the layout at all. That one needs no attention, so it is logged for
-every model, Vanilla FCN included.
+the first commands follow the layout at all, and ``precision/*_tip_cm``
+(:mod:`dava_core.analysis.grasp_precision`, on the validation episodes): how far from the
+demonstrated gripper position the predicted commands would put the gripper, at the grasps. Those
+need no attention, so they are logged for every model, Vanilla FCN included.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import numpy as np
 import torch
 from dava_sim.dataset import Episode
 
+from dava_core.analysis.grasp_precision import precision_metrics
 from dava_core.analysis.motion_choice import ONSET_METRIC, onset_r2
 from dava_core.data.normalize import Normalizer
 
@@ -174,8 +177,9 @@ def probe_metrics(module: torch.nn.Module, episodes: Sequence[Episode]) -> dict[
 
 class AttentionProbeCallback(L.Callback):
     """Every ``every_n_epochs`` epochs (and after the last) log :func:`probe_metrics` and
-    ``choice/onset_r2`` on the dataset's episodes (train and val). A model without attention
-    coordinates gets the onset probe only."""
+    ``choice/onset_r2`` on the dataset's episodes (train and val), and the grasp-precision probe
+    on its validation episodes (the training ones when it has none). A model without attention
+    coordinates gets the onset and precision probes only."""
 
     def __init__(self, data_path: str, every_n_epochs: int, max_episodes: int = 48) -> None:
         if every_n_epochs < 1:
@@ -185,6 +189,9 @@ class AttentionProbeCallback(L.Callback):
         data = read_dataset(data_path)
         eps = [ep for split in ("train", "val") for ep in data.splits.get(split, [])]
         self.episodes = eps[:: max(1, -(-len(eps) // max_episodes))]  # evenly thinned
+        # untrained layouts say whether the fit generalises to where the bottle was not
+        held_out = data.splits.get("val", []) or data.splits.get("train", [])
+        self.precision_episodes = held_out[:: max(1, -(-len(held_out) // max_episodes))]
         self.every = int(every_n_epochs)
         self.history: list[dict[str, float]] = []
         # an R^2 needs a few layouts; a dataset without projections has nothing to probe
@@ -193,7 +200,7 @@ class AttentionProbeCallback(L.Callback):
 
     @property
     def enabled(self) -> bool:
-        return self.attention or self.onset
+        return self.attention or self.onset or bool(self.precision_episodes)
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: torch.nn.Module) -> None:
         done = trainer.current_epoch + 1
@@ -217,6 +224,8 @@ class AttentionProbeCallback(L.Callback):
                     except ValueError as exc:  # e.g. every start identical: nothing to probe
                         warnings.warn(f"onset probe off: {exc}", stacklevel=1)
                         self.onset = False
+                if self.precision_episodes:
+                    metrics.update(precision_metrics(pl_module, self.precision_episodes))
         finally:
             pl_module.train(was_training)
         if not metrics:

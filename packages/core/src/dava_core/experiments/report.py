@@ -309,22 +309,26 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
     (``attention/object_r2``, :mod:`dava_core.analysis.attention_targets`: 0 = the heads cannot tell
     where the bottle is, solid) and the onset probe (``choice/onset_r2``,
     :mod:`dava_core.analysis.motion_choice`: <= 0 = the same start whatever the layout, dashed);
-    then one panel per motion with the closed-loop success curve
-    (``val_success/<motion>/rate``, :mod:`dava_core.evaluation.success_curve`) where runs logged
-    it. One colour per model, one line per seed. False (and no file) when nothing was logged."""
+    then the grasp-precision probe (``precision/grasp_tip_cm``,
+    :mod:`dava_core.analysis.grasp_precision`: how far the predicted command puts the gripper
+    from the demonstrated grasp, against the ~1 cm the bottle allows); then one panel per motion
+    with the closed-loop success curve (``val_success/<motion>/rate``,
+    :mod:`dava_core.evaluation.success_curve`) where runs logged it. One colour per model, one
+    line per seed. False (and no file) when nothing was logged."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from dava_core.analysis.grasp_precision import GRASP_TIP_METRIC, GRASP_TOLERANCE_CM
     from dava_core.analysis.motion_choice import ONSET_METRIC
     from dava_core.evaluation.success_curve import success_curve_metric
 
     motions = [m for m, _ in ROWS]
-    fig, axes = plt.subplots(1, 2 + len(motions), figsize=(8.6 + 3.6 * len(motions), 4.2))
-    probe_ax, axes = axes[1], [axes[0], *axes[2:]]
+    fig, axes = plt.subplots(1, 3 + len(motions), figsize=(12.2 + 3.6 * len(motions), 4.2))
+    probe_ax, precision_ax, axes = axes[1], axes[2], [axes[0], *axes[3:]]
     labels = dict(COLUMNS)
-    drawn, curves, probed = False, False, False
+    drawn, curves, probed, precise = False, False, False, False
     values: list[float] = []
     for i, model in enumerate(m for m, _ in COLUMNS if m != tr.EXPERT):
         first = True
@@ -342,6 +346,11 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
                     probe_ax.plot([m.step + 1 for m in h], [max(m.value, -0.05) for m in h],
                                   style, ms=3, color=f"C{i}", alpha=0.8)
                     probed = True
+            h = sorted(client.get_metric_history(r.run_id, GRASP_TIP_METRIC), key=lambda m: m.step)
+            if h:
+                precision_ax.plot([m.step + 1 for m in h], [m.value for m in h], ".-", ms=3,
+                                  color=f"C{i}", alpha=0.8)
+                precise = True
             for ax, motion in zip(axes[1:], motions, strict=True):
                 h = sorted(client.get_metric_history(r.run_id, success_curve_metric(motion)),
                            key=lambda m: m.step)
@@ -360,6 +369,15 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
                            "onset R$^2$: the start follows the layout (dashed)", fontsize=9)
         probe_ax.set_xlabel("epoch")
         probe_ax.set_ylim(-0.05, 1.05)
+        precision_ax.set_title("Grasp precision: predicted vs demonstrated\n"
+                               "gripper tip at the grasps, validation [cm]", fontsize=9)
+        precision_ax.set_xlabel("epoch")
+        precision_ax.axhline(GRASP_TOLERANCE_CM, color="k", lw=0.8, ls=":")
+        precision_ax.set_ylim(bottom=0)
+        if not precise:
+            precision_ax.text(0.5, 0.5, "no precision probe logged\n"
+                              "(eval.attention_probe_every_n_epochs=0)", ha="center",
+                              va="center", transform=precision_ax.transAxes, fontsize=8)
         if not probed:
             probe_ax.text(0.5, 0.5, "no attention probe logged\n"
                           "(eval.attention_probe_every_n_epochs=0)", ha="center", va="center",
