@@ -54,9 +54,10 @@ def test_keypoints_are_x_column_y_row() -> None:
     torch.testing.assert_close(heat.max(), torch.tensor(1.0))
 
 
+@pytest.mark.parametrize("residual", [False, True])
 @pytest.mark.parametrize("name", NAMES)
-def test_closed_loop_step_reproduces_teacher_forced_forward(name: str) -> None:
-    module = make(name).eval()
+def test_closed_loop_step_reproduces_teacher_forced_forward(name: str, residual: bool) -> None:
+    module = make(name, joint_residual=residual).eval()
     img, joint = inputs()
     with torch.no_grad():
         full = module(img, joint)
@@ -69,6 +70,16 @@ def test_closed_loop_step_reproduces_teacher_forced_forward(name: str) -> None:
     for key, value in full.items():
         torch.testing.assert_close(torch.stack([s[key] for s in steps], 1), value,
                                    rtol=1e-5, atol=1e-5, msg=key)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_joint_residual_adds_the_input_joints_to_the_same_head(name: str) -> None:
+    """As in the attention family: same weights, the command = input joints + the head."""
+    img, joint = inputs()
+    with torch.no_grad():
+        plain = make(name)(img, joint)["joint"]
+        residual = make(name, joint_residual=True)(img, joint)["joint"]
+    torch.testing.assert_close(residual, plain + joint)
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -110,6 +110,23 @@ def test_query_norm_fixes_every_heads_query_norm(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_joint_residual_anchors_the_command_to_the_input_joints(name: str) -> None:
+    """With ``joint_residual`` the readout is the command minus the input joints: the same
+    weights give exactly ``input + readout``, and a zero readout holds the arm where it is."""
+    img, joint = inputs()
+    plain, residual = make(name), make(name, joint_residual=True)  # same seed: same weights
+    with torch.no_grad():
+        torch.testing.assert_close(residual(img, joint)["joint"],
+                                   plain(img, joint)["joint"] + joint)
+        for p in (residual.predictor.out_joint if hasattr(residual.predictor, "out_joint")
+                  else residual.predictor.out).parameters():
+            p.zero_()
+        held = residual(img, joint)["joint"]
+    torch.testing.assert_close(held, joint)
+    assert not make(name).cfg.joint_residual  # off by default: the readout as printed
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_query_depends_on_shared_state_only_when_active(name: str) -> None:
     model = make(name)
     img, joint = inputs(t=1)
@@ -130,9 +147,10 @@ def test_query_depends_on_shared_state_only_when_active(name: str) -> None:
         assert dq == 0 and dc == 0
 
 
+@pytest.mark.parametrize("residual", [False, True])
 @pytest.mark.parametrize("name", NAMES)
-def test_closed_loop_step_reproduces_teacher_forced_forward(name: str) -> None:
-    model = make(name).eval()
+def test_closed_loop_step_reproduces_teacher_forced_forward(name: str, residual: bool) -> None:
+    model = make(name, joint_residual=residual).eval()
     img, joint = inputs()
     with torch.no_grad():
         full = model(img, joint)

@@ -90,9 +90,12 @@ def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Pat
     """The yaml keys are the modules' own field names: every key reaches the module."""
     from dava_core.models.registry import build_module
 
-    cfg = _compose("config", [f"model={model}"], tmp_path)
+    # joint_residual: a switch every model takes (the family and both baselines)
+    cfg = _compose("config", [f"model={model}", "model.joint_residual=true"], tmp_path)
     arch, loss = dc.module_kwargs(cfg.model)
+    assert arch["joint_residual"] is True
     module = build_module(model, joint_dim=8, model=arch, loss=loss, image_size=[64, 64])
+    assert module.model.cfg.joint_residual
     for key, value in {**arch, **loss}.items():
         source = module.hparams["model"] if key in arch else module.hparams["loss"]
         assert source[key] == value, key

@@ -64,6 +64,9 @@ class FCNAttentionConfig(PlainConfig):
     rnn_units: int = 160
     temperature: float = 1e-4
     heatmap_size: float = 0.1
+    # the joint head predicts the command minus the input joints (the attention family's
+    # `joint_residual`, docs/models.md); off: the command itself
+    joint_residual: bool = False
 
     def __post_init__(self) -> None:
         for key in ("kernel_size", "heads", "rnn_units", "temperature", "heatmap_size"):
@@ -118,6 +121,8 @@ class FCNAttention(nn.Module):
         coords, maps, feat = self.encode(image)
         h, state = self.rnn.step(torch.cat([coords.flatten(1), joint], -1), state)
         joint_pred, coord_pred, image_pred = self.decode(h, feat)
+        if self.cfg.joint_residual:
+            joint_pred = joint_pred + joint
         return {"joint": joint_pred, "image_pred": image_pred, "coords": coords,
                 "coord_pred": coord_pred, "heatmaps": maps}, state
 
@@ -132,5 +137,6 @@ class FCNAttention(nn.Module):
         def seq(v: Tensor) -> Tensor:
             return v.reshape(b, t, *v.shape[1:])
 
-        return {"joint": seq(joint_pred), "image_pred": seq(image_pred), "coords": seq(coords),
+        joint_seq = seq(joint_pred) + joints if self.cfg.joint_residual else seq(joint_pred)
+        return {"joint": joint_seq, "image_pred": seq(image_pred), "coords": seq(coords),
                 "coord_pred": seq(coord_pred), "heatmaps": seq(maps)}

@@ -52,6 +52,9 @@ class VanillaFCNConfig(PlainConfig):
     stride: int = 2
     feat_dim: int = 30
     rnn_units: int = 50
+    # the joint head predicts the command minus the input joints (the attention family's
+    # `joint_residual`, docs/models.md); off: the command itself
+    joint_residual: bool = False
 
     def __post_init__(self) -> None:
         for key in ("kernel_size", "stride", "feat_dim", "rnn_units"):
@@ -109,6 +112,8 @@ class VanillaFCN(nn.Module):
         feat = self.encode(image)
         h, state = self.rnn.step(torch.cat([feat, joint], -1), state)
         joint_pred, image_pred = self.decode(h)
+        if self.cfg.joint_residual:
+            joint_pred = joint_pred + joint
         return {"joint": joint_pred, "image_pred": image_pred, "feat": feat}, state
 
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
@@ -117,6 +122,9 @@ class VanillaFCN(nn.Module):
         feat = self.encode(images.flatten(0, 1)).reshape(b, t, -1)
         h, _ = self.rnn(torch.cat([feat, joints], -1), self.init_state(b))
         joint_pred, image_pred = self.decode(h.flatten(0, 1))
-        return {"joint": joint_pred.reshape(b, t, -1),
+        joint_pred = joint_pred.reshape(b, t, -1)
+        if self.cfg.joint_residual:
+            joint_pred = joint_pred + joints
+        return {"joint": joint_pred,
                 "image_pred": image_pred.reshape(b, t, *image_pred.shape[1:]),
                 "feat": feat}

@@ -107,6 +107,7 @@ class ModelConfig:
     query_init_std: float | None = None
     query_norm: float | None = None  # every head's query rescaled to this L2 norm
     fcn_padding: str | None = None  # zeros | replicate
+    joint_residual: bool | None = None  # the readout predicts command - input joints
     # -- the existing models: dava_baselines VanillaFCNConfig / FCNAttentionConfig
     conv_filters: list[int] | None = None
     kernel_size: int | None = None

@@ -67,6 +67,10 @@ class ModelConfig(PlainConfig):
     # every heatmap turns one-hot on a fixed cell (docs/models.md, "query norm").
     query_norm: float | None = None
     fcn_padding: Literal["zeros", "replicate"] = "zeros"  # FCN1/FCN2 border padding
+    # The joint readout predicts the command minus the input joints (both normalised), so the
+    # output is anchored to where the arm is (docs/models.md, "joint residual"). Off: the
+    # readout gives the command itself, as printed.
+    joint_residual: bool = False
 
     def __post_init__(self) -> None:
         if self.query not in ("active", "passive"):
@@ -139,8 +143,11 @@ class VisuomotorAttentionModel(nn.Module):
         return k, v, hw
 
     def _outputs(self, readout_in: Tensor, att_feat: Tensor, att_coord: Tensor, heat: Tensor,
-                 query: Tensor, state_vec: Tensor, hw: tuple[int, int]) -> dict[str, Tensor]:
+                 query: Tensor, state_vec: Tensor, hw: tuple[int, int], joint_in: Tensor
+                 ) -> dict[str, Tensor]:
         feat_pred, coord_pred, joint_pred = self.predictor.readout(readout_in)
+        if self.cfg.joint_residual:
+            joint_pred = joint_pred + joint_in
         n = self.cfg.heads
         return {
             "joint": joint_pred,
@@ -172,7 +179,7 @@ class VisuomotorAttentionModel(nn.Module):
         q, att, state = self._attend_and_update(k, v, bank.project_joint(joint, fused), state,
                                                 fused, hw)
         out = self._outputs(self.predictor.readout_input(state), att.feat, att.coord,
-                            att.heatmap, q, self.predictor.state_vector(state), hw)
+                            att.heatmap, q, self.predictor.state_vector(state), hw, joint)
         return out, state
 
     # ------------------------------------------------------------------ teacher forcing
@@ -207,4 +214,5 @@ class VisuomotorAttentionModel(nn.Module):
         # The readout does not feed back, so it runs once over all steps.
         return self._outputs(self.predictor.readout_input((h_all.flatten(0, 1), c_all)
                                                           ).reshape(b, t, -1),
-                             feats, coords, heats, queries, torch.cat([h_all, c_all], -1), hw)
+                             feats, coords, heats, queries, torch.cat([h_all, c_all], -1), hw,
+                             joints)
