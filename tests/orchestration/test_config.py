@@ -159,6 +159,9 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     ("preset=huge", "unknown preset 'huge'; valid presets: smoke, quick, cpu, paper"),
     ("eval.motions=[picking,pushing]", "eval.motions has unknown motion(s) ['pushing']"),
     ("data.path=/nonexistent/tooluse.h5", "dataset file /nonexistent/tooluse.h5 does not exist"),
+    # the augment amounts are AugmentConfig's own checks, named as the Hydra keys
+    ("data.augment.joint_noise=-0.1", "data.augment.joint_noise must be >= 0 (0 = off), got -0.1"),
+    ("data.augment.joint_dropout=1.5", "data.augment.joint_dropout is a probability in [0, 1]"),
 ])
 def test_bad_config_gives_its_message(override: str, message: str, tmp_path: Path) -> None:
     cfg = _compose("config", [override], tmp_path)

@@ -62,8 +62,9 @@ class AugmentConfig:
     joint_hold_steps: int = 0
 
     def __post_init__(self) -> None:
-        # Refused here as well as in the Hydra config, so that `fit_model(augment=...)` callers
-        # get the same message instead of noise with a negative std or a silent no-op.
+        # The one check of these amounts: the Hydra config's validation calls it too (naming
+        # data.augment.*), so `fit_model(augment=...)` callers get the same message instead of
+        # noise with a negative std or a silent no-op.
         for key, value in asdict(self).items():
             if not value >= 0:
                 raise ValueError(f"augment.{key} must be >= 0 (0 = off), got {value!r}")

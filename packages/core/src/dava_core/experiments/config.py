@@ -261,12 +261,12 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
         raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
     _positive(t.attention_lr_scale, "trainer.attention_lr_scale")
     _positive(cfg.data.batch_size, "data.batch_size")
-    for key in ("brightness", "contrast", "image_noise", "joint_noise", "joint_dropout",
-                "joint_hold_steps"):
-        _positive(getattr(cfg.data.augment, key), f"data.augment.{key}", allow_zero=True)
-    if cfg.data.augment.joint_dropout > 1:
-        raise ConfigError(f"data.augment.joint_dropout is a probability, got "
-                          f"{cfg.data.augment.joint_dropout}")
+    from dava_core.data.datamodule import AugmentConfig  # its own checks, named data.augment.*
+
+    try:
+        AugmentConfig(**dict(cfg.data.augment))
+    except ValueError as exc:
+        raise ConfigError(f"data.{exc}") from None
     _positive(t.val_every_n_epochs, "trainer.val_every_n_epochs")
     _positive(t.checkpoint_every_n_epochs, "trainer.checkpoint_every_n_epochs")
     if t.gradient_clip_val is not None:
