@@ -38,7 +38,7 @@ from dava_sim.dataset import Episode
 
 from dava_core.analysis.grasp_precision import precision_metrics
 from dava_core.analysis.motion_choice import ONSET_METRIC, onset_r2
-from dava_core.data.normalize import Normalizer
+from dava_core.analysis.teacher_forcing import teacher_forced
 
 TARGETS = ("gripper_tip", "object", "tool_blade", "tool_handle")
 
@@ -88,19 +88,15 @@ def teacher_forced_attention(module: torch.nn.Module, episodes: Sequence[Episode
     ``module``: a trained :class:`~dava_core.models.lightning_module.SequenceLightningModule` whose
     model returns ``coords`` (the attention family; FCN Attention's keypoints).
     """
-    module.eval()
-    norm: Normalizer = module.normalizer  # type: ignore[assignment]
-    dev = next(module.parameters()).device
     out, peaks = [], []
     for ep in episodes:
-        img, jn = norm.model_inputs(ep.image, ep.joint)
-        res = module.model(img.unsqueeze(0).to(dev), jn.unsqueeze(0).to(dev))
+        res = teacher_forced(module, ep.image, ep.joint)
         if "coords" not in res:
             raise NoAttentionError(f"model {type(module.model).__name__} returns no attention "
                                    "coordinates ('coords')")
-        out.append(res["coords"][0].float().cpu().numpy())
+        out.append(res["coords"].float().cpu().numpy())
         if "heatmaps" in res:
-            peaks.append(res["heatmaps"][0].float().flatten(2).amax(-1).cpu().numpy())
+            peaks.append(res["heatmaps"].float().flatten(2).amax(-1).cpu().numpy())
     peak = np.concatenate(peaks, 0).mean(0) if peaks else None
     return out, peak
 
@@ -175,6 +171,11 @@ def probe_metrics(module: torch.nn.Module, episodes: Sequence[Episode]) -> dict[
     return out
 
 
+def _thinned(episodes: list[Episode], at_most: int) -> list[Episode]:
+    """Every k-th episode, k the smallest step that keeps at most ``at_most`` of them."""
+    return episodes[:: max(1, -(-len(episodes) // at_most))]
+
+
 class AttentionProbeCallback(L.Callback):
     """Every ``every_n_epochs`` epochs (and after the last) log :func:`probe_metrics` and
     ``choice/onset_r2`` on the dataset's episodes (train and val), and the grasp-precision probe
@@ -188,10 +189,10 @@ class AttentionProbeCallback(L.Callback):
 
         data = read_dataset(data_path)
         eps = [ep for split in ("train", "val") for ep in data.splits.get(split, [])]
-        self.episodes = eps[:: max(1, -(-len(eps) // max_episodes))]  # evenly thinned
+        self.episodes = _thinned(eps, max_episodes)
         # untrained layouts say whether the fit generalises to where the bottle was not
-        held_out = data.splits.get("val", []) or data.splits.get("train", [])
-        self.precision_episodes = held_out[:: max(1, -(-len(held_out) // max_episodes))]
+        self.precision_episodes = _thinned(
+            data.splits.get("val", []) or data.splits.get("train", []), max_episodes)
         self.every = int(every_n_epochs)
         self.history: list[dict[str, float]] = []
         # an R^2 needs a few layouts; a dataset without projections has nothing to probe

@@ -28,6 +28,7 @@ from dava_sim.dataset import Episode
 from dava_sim.ik import IKSolver
 from dava_sim.scene import GRIPPER_MAX_OPENING, build_scene_xml
 
+from dava_core.analysis.teacher_forcing import teacher_forced
 from dava_core.data.normalize import Normalizer
 
 PRECISION_PREFIX = "precision"
@@ -56,15 +57,11 @@ def grasp_steps(action: np.ndarray) -> np.ndarray:
     return np.flatnonzero(open_[:-1] & ~open_[1:]) + 1
 
 
-@torch.no_grad()
 def tip_errors(module: torch.nn.Module, episode: Episode) -> np.ndarray:
     """Per step, the distance ``(T,)`` [m] between the tips of the predicted and the
     demonstrated command, teacher-forced on ``episode``'s frames and observed joints."""
-    module.eval()
     norm: Normalizer = module.normalizer  # type: ignore[assignment]
-    dev = next(module.parameters()).device
-    img, jn = norm.model_inputs(episode.image, episode.joint)
-    out = module.model(img.unsqueeze(0).to(dev), jn.unsqueeze(0).to(dev))["joint"][0]
+    out = teacher_forced(module, episode.image, episode.joint)["joint"]
     pred = norm.denormalize_joint_np(out.float().cpu().numpy())
     return np.linalg.norm(tip_positions(pred) - tip_positions(episode.action), axis=-1)
 

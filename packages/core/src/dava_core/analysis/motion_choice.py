@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from dava_sim.dataset import Episode
 
+from dava_core.analysis.teacher_forcing import teacher_forced
 from dava_core.data.normalize import Normalizer
 
 CHOICE_PREFIX = "choice"
@@ -40,14 +41,11 @@ def onset_displacements(module: torch.nn.Module, episodes: Sequence[Episode], st
     ``(E, arm_joints)`` in normalised units, with the input joints held at frame 0."""
     if steps < 2:
         raise ValueError(f"steps must be >= 2, got {steps}")
-    module.eval()
     norm: Normalizer = module.normalizer  # type: ignore[assignment]
-    dev = next(module.parameters()).device
     pred, demo = [], []
     for ep in episodes:
         k = min(steps, ep.length)
-        img, jn = norm.model_inputs(ep.image[:k], np.repeat(ep.joint[:1], k, axis=0))
-        out = module.model(img.unsqueeze(0).to(dev), jn.unsqueeze(0).to(dev))["joint"][0]
+        out = teacher_forced(module, ep.image[:k], np.repeat(ep.joint[:1], k, axis=0))["joint"]
         out = out.float().cpu().numpy()
         act = norm.normalize_joint_np(ep.action[:k])
         pred.append(out[k - 1, :arm_joints] - out[0, :arm_joints])
