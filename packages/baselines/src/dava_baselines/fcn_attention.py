@@ -108,21 +108,23 @@ class FCNAttention(nn.Module):
         coords, maps = spatial_softmax(self.key_fcn(image), self.cfg.temperature)
         return coords, maps, self.feat_fcn(image)
 
-    def decode(self, h: Tensor, feat: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """``h (M, rnn_units)``, this frame's features ``(M, N, h, w)`` -> next joint ``(M, J)``,
-        next keypoints ``(M, N, 2)``, next image ``(M, 3, H, W)``."""
+    def decode(self, h: Tensor, feat: Tensor, joint: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``h (M, rnn_units)``, this frame's features ``(M, N, h, w)``, the input joints
+        ``(M, J)`` -> next joint command ``(M, J)``, next keypoints ``(M, N, 2)``, next image
+        ``(M, 3, H, W)``."""
         coord_pred = self.point_head(h).reshape(h.shape[0], self.cfg.heads, 2)
         heat = gaussian_heatmap(coord_pred, feat.shape[-2], feat.shape[-1],
                                 self.cfg.heatmap_size)
-        return self.joint_head(h), coord_pred, self.decoder(heat * feat)
+        command = self.joint_head(h)
+        if self.cfg.joint_residual:
+            command = command + joint
+        return command, coord_pred, self.decoder(heat * feat)
 
     def step(self, image: Tensor, joint: Tensor, state: State) -> tuple[dict[str, Tensor], State]:
         """image ``(B, 3, H, W)`` in [0, 1], joint ``(B, J)`` normalised."""
         coords, maps, feat = self.encode(image)
         h, state = self.rnn.step(torch.cat([coords.flatten(1), joint], -1), state)
-        joint_pred, coord_pred, image_pred = self.decode(h, feat)
-        if self.cfg.joint_residual:
-            joint_pred = joint_pred + joint
+        joint_pred, coord_pred, image_pred = self.decode(h, feat, joint)
         return {"joint": joint_pred, "image_pred": image_pred, "coords": coords,
                 "coord_pred": coord_pred, "heatmaps": maps}, state
 
@@ -132,11 +134,11 @@ class FCNAttention(nn.Module):
         coords, maps, feat = self.encode(images.flatten(0, 1))  # all B*T frames at once
         x = torch.cat([coords.reshape(b, t, -1), joints], -1)
         h, _ = self.rnn(x, self.init_state(b))
-        joint_pred, coord_pred, image_pred = self.decode(h.flatten(0, 1), feat)
+        joint_pred, coord_pred, image_pred = self.decode(h.flatten(0, 1), feat,
+                                                         joints.flatten(0, 1))
 
         def seq(v: Tensor) -> Tensor:
             return v.reshape(b, t, *v.shape[1:])
 
-        joint_seq = seq(joint_pred) + joints if self.cfg.joint_residual else seq(joint_pred)
-        return {"joint": joint_seq, "image_pred": seq(image_pred), "coords": seq(coords),
+        return {"joint": seq(joint_pred), "image_pred": seq(image_pred), "coords": seq(coords),
                 "coord_pred": seq(coord_pred), "heatmaps": seq(maps)}

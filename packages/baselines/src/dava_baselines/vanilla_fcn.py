@@ -103,17 +103,19 @@ class VanillaFCN(nn.Module):
         self._check_image(image)
         return self.to_feat(self.encoder(image))
 
-    def decode(self, h: Tensor) -> tuple[Tensor, Tensor]:
-        """Hidden states ``(N, rnn_units)`` -> next joint ``(N, J)``, image ``(N, 3, H, W)``."""
-        return self.joint_head(h), self.decoder(self.from_state(h))
+    def decode(self, h: Tensor, joint: Tensor) -> tuple[Tensor, Tensor]:
+        """Hidden states ``(N, rnn_units)`` and the input joints ``(N, J)`` -> next joint
+        command ``(N, J)``, image ``(N, 3, H, W)``."""
+        command = self.joint_head(h)
+        if self.cfg.joint_residual:
+            command = command + joint
+        return command, self.decoder(self.from_state(h))
 
     def step(self, image: Tensor, joint: Tensor, state: State) -> tuple[dict[str, Tensor], State]:
         """image ``(B, 3, H, W)`` in [0, 1], joint ``(B, J)`` normalised."""
         feat = self.encode(image)
         h, state = self.rnn.step(torch.cat([feat, joint], -1), state)
-        joint_pred, image_pred = self.decode(h)
-        if self.cfg.joint_residual:
-            joint_pred = joint_pred + joint
+        joint_pred, image_pred = self.decode(h, joint)
         return {"joint": joint_pred, "image_pred": image_pred, "feat": feat}, state
 
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
@@ -121,10 +123,7 @@ class VanillaFCN(nn.Module):
         b, t = images.shape[:2]
         feat = self.encode(images.flatten(0, 1)).reshape(b, t, -1)
         h, _ = self.rnn(torch.cat([feat, joints], -1), self.init_state(b))
-        joint_pred, image_pred = self.decode(h.flatten(0, 1))
-        joint_pred = joint_pred.reshape(b, t, -1)
-        if self.cfg.joint_residual:
-            joint_pred = joint_pred + joints
-        return {"joint": joint_pred,
+        joint_pred, image_pred = self.decode(h.flatten(0, 1), joints.flatten(0, 1))
+        return {"joint": joint_pred.reshape(b, t, -1),
                 "image_pred": image_pred.reshape(b, t, *image_pred.shape[1:]),
                 "feat": feat}
