@@ -303,6 +303,11 @@ def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
 PROBE_METRIC = "attention/object_r2"
 
 
+def _history(client: MlflowClient, run_id: str, key: str) -> list:
+    """A run's logged values of ``key``, in step order."""
+    return sorted(client.get_metric_history(run_id, key), key=lambda m: m.step)
+
+
 def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
                          metric: str = tr.VAL_LOSS_JOINT) -> bool:
     """Left: ``metric`` against epoch; then the attention probe's bottle R^2
@@ -333,27 +338,26 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
     for i, model in enumerate(m for m, _ in COLUMNS if m != tr.EXPERT):
         first = True
         for r in used[used["model"] == model].itertuples():
-            hist = sorted(client.get_metric_history(r.run_id, metric), key=lambda m: m.step)
+            hist = _history(client, r.run_id, metric)
             if hist:
                 values += [m.value for m in hist]
                 axes[0].plot([m.step for m in hist], [m.value for m in hist], color=f"C{i}",
                              alpha=0.8, label=labels[model] if first else None)
                 first, drawn = False, True
             for key, style in ((PROBE_METRIC, ".-"), (ONSET_METRIC, ".--")):
-                h = sorted(client.get_metric_history(r.run_id, key), key=lambda m: m.step)
+                h = _history(client, r.run_id, key)
                 if h:
                     # the onset R^2 is unbounded below; clipped at -0.05 to share the axis
                     probe_ax.plot([m.step + 1 for m in h], [max(m.value, -0.05) for m in h],
                                   style, ms=3, color=f"C{i}", alpha=0.8)
                     probed = True
-            h = sorted(client.get_metric_history(r.run_id, GRASP_TIP_METRIC), key=lambda m: m.step)
+            h = _history(client, r.run_id, GRASP_TIP_METRIC)
             if h:
                 precision_ax.plot([m.step + 1 for m in h], [m.value for m in h], ".-", ms=3,
                                   color=f"C{i}", alpha=0.8)
                 precise = True
             for ax, motion in zip(axes[1:], motions, strict=True):
-                h = sorted(client.get_metric_history(r.run_id, success_curve_metric(motion)),
-                           key=lambda m: m.step)
+                h = _history(client, r.run_id, success_curve_metric(motion))
                 if h:
                     ax.plot([m.step + 1 for m in h], [m.value for m in h], "o-", ms=3,
                             color=f"C{i}", alpha=0.8)
