@@ -15,7 +15,8 @@ Contents
   fixed tendon whose length is the finger separation, so the 8th control is the opening [m];
 - fixed camera ``head`` looking down at the workspace from across the table;
 - spray-bottle object (cylinder body + neck + trigger head), 6.6 cm wide, the fully open
-  gripper is 8 cm;
+  gripper is 8 cm (the paper: "only little difference in width"); the finger pads are 6 cm
+  wide, so a pick still holds with the bottle 2 cm off the planned grasp in any direction;
 - tools that share one graspable vertical handle (a square post standing on the table) and
   differ in the part that touches the object: ``squeegee`` (trained, white), ``l_hook``,
   ``rake``, ``long_t`` (untrained). The squeegee's bar runs above the bottle's top so the
@@ -36,6 +37,11 @@ OBJECT_TOP_Z = 0.115  # top of the trigger head
 OBJECT_REST_Z = OBJECT_BODY_HEIGHT / 2  # height of the object body frame when resting
 GRIPPER_MAX_OPENING = 0.08  # finger separation [m]
 FINGER_LENGTH = 0.08
+# Pad half-width along the hand's x (across the closing direction). 6 cm pads: with 2.4 cm ones a
+# bottle 1.5 cm off-centre along the pads was squeezed out sideways (planned pick moved 0.5 cm
+# at a time: +-1 cm held, against +-2 cm with these), a precision no 64x64-pixel policy reaches
+# (one pixel is ~1 cm on the table). The opening, what the paper describes, is unchanged.
+FINGER_HALF_WIDTH = 0.03
 TIP_SITE_FROM_END = 0.01  # gripper_tip site sits 1 cm above the fingertip ends
 HANDLE_HALF = 0.012  # square handle post, half side
 HANDLE_HEIGHT = 0.15
@@ -211,11 +217,11 @@ def _arm_xml() -> str:
   <site name="gripper_tip" pos="0 0 {tip_z}" size="0.004" rgba="1 0 0 0"/>
   <body name="finger_l" pos="0 0 {fz}" gravcomp="1">
     <joint name="finger_l" type="slide" axis="0 1 0" range="0 0.04" damping="5" armature="0.05"/>
-    <geom class="finger" pos="0 0.006 {fh}" size="0.012 0.006 {fh}"/>
+    <geom class="finger" pos="0 0.006 {fh}" size="{FINGER_HALF_WIDTH} 0.006 {fh}"/>
   </body>
   <body name="finger_r" pos="0 0 {fz}" gravcomp="1">
     <joint name="finger_r" type="slide" axis="0 -1 0" range="0 0.04" damping="5" armature="0.05"/>
-    <geom class="finger" pos="0 -0.006 {fh}" size="0.012 0.006 {fh}"/>
+    <geom class="finger" pos="0 -0.006 {fh}" size="{FINGER_HALF_WIDTH} 0.006 {fh}"/>
   </body>
 </body>"""
     return "".join(open_tags) + hand + "".join(reversed(close_tags))

@@ -1,11 +1,12 @@
 """Is the fit precise enough to grasp? The commanded gripper position, in centimetres.
 
 A joint loss says little about success: the bottle is 6.6 cm wide and the open gripper 8 cm,
-so the expert's own pick fails once the bottle sits more than 1 cm off along the closing axis
-(2 cm across it; measured by moving the bottle after the expert planned its grasp). This probe
-turns the teacher-forced command error into the distance that decides a grasp: it runs each
-episode teacher-forced, puts the predicted and the demonstrated arm command through the arm's
-forward kinematics, and compares where each would put the gripper tip::
+so the expert's own pick fails once the bottle sits more than 2 cm off the planned grasp in
+either direction (measured by moving the bottle after the expert planned its grasp, 0.5 cm at
+a time, ``tests/sim/test_grasp_tolerance.py``; 1 cm along the pads with the first, 2.4 cm
+pads). This probe turns the teacher-forced command error into the distance that decides a
+grasp: it runs each episode teacher-forced, puts the predicted and the demonstrated arm command
+through the arm's forward kinematics, and compares where each would put the gripper tip::
 
     precision/tip_cm        mean distance between the two tips over every step [cm]
     precision/grasp_tip_cm  the same at the steps where the demonstration closes the gripper
@@ -35,8 +36,8 @@ PRECISION_PREFIX = "precision"
 TIP_METRIC = f"{PRECISION_PREFIX}/tip_cm"
 GRASP_TIP_METRIC = f"{PRECISION_PREFIX}/grasp_tip_cm"
 ARM_JOINTS = 7
-# the expert's own pick fails beyond this offset along the gripper's closing axis
-GRASP_TOLERANCE_CM = 1.0
+# the expert's own pick fails beyond this offset from the planned grasp (either axis)
+GRASP_TOLERANCE_CM = 2.0
 
 
 @cache

@@ -316,7 +316,7 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
     :mod:`dava_core.analysis.motion_choice`: <= 0 = the same start whatever the layout, dashed);
     then the grasp-precision probe (``precision/grasp_tip_cm``,
     :mod:`dava_core.analysis.grasp_precision`: how far the predicted command puts the gripper
-    from the demonstrated grasp, against the ~1 cm the bottle allows); then one panel per motion
+    from the demonstrated grasp, against the 2 cm the bottle allows); then one panel per motion
     with the closed-loop success curve (``val_success/<motion>/rate``,
     :mod:`dava_core.evaluation.success_curve`) where runs logged it. One colour per model, one
     line per seed. False (and no file) when nothing was logged."""
