@@ -174,3 +174,29 @@ def test_augment_config_refuses_bad_amounts(bad: dict) -> None:
 def test_augment_config_takes_a_whole_float_hold() -> None:
     # fit_model(augment=...) callers pass plain floats; 3.0 means three steps
     assert AugmentConfig(joint_hold_steps=3.0).joint_hold_steps == 3
+
+
+def test_motion_repeat_takes_a_motions_episodes_k_times(make_dataset) -> None:
+    path = make_dataset(lengths=(12, 8, 10, 9), motions=("picking", "dragging"))
+    plain = DemoDataModule(path, shuffle=False)
+    plain.setup("fit")
+    twice = DemoDataModule(path, shuffle=False, motion_repeat={"picking": 2})
+    twice.setup("fit")
+    # episodes 0 and 2 are picking: each taken twice, next to itself; dragging once
+    assert [int(it["joint"].shape[0]) for it in twice.train_set.items] == [12, 12, 8, 10, 10, 9]
+    assert len(twice.val_set) == len(plain.val_set)  # validation is never repeated
+    # the normalisation is the plain one: fitted on each episode once
+    assert twice.normalizer.to_dict() == plain.normalizer.to_dict()
+    assert twice.hparams["motion_repeat"] == {"picking": 2}
+
+
+@pytest.mark.parametrize("repeat, message", [
+    ({"grasping": 2}, "motion_repeat: unknown motion 'grasping'; valid motions: picking, "
+                      "dragging, consecutive"),
+    ({"picking": 0}, "motion_repeat.picking must be a whole number >= 1, got 0"),
+    ({"picking": 1.5}, "motion_repeat.picking must be a whole number >= 1, got 1.5"),
+])
+def test_bad_motion_repeat_is_refused_before_loading(repeat, message) -> None:
+    with pytest.raises(ValueError) as err:
+        DemoDataModule("/nonexistent.h5", motion_repeat=repeat)
+    assert message in str(err.value)

@@ -19,7 +19,7 @@ memory as uint8; frames become float per batch.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -203,6 +203,22 @@ class LengthBucketSampler(Sampler[list[int]]):
         return sum(-(-c // self.batch_size) for c in counts.values())
 
 
+def repeat_motions(episodes: Sequence[Episode], repeat: Mapping[str, int]) -> list[Episode]:
+    """``episodes`` with those of each motion in ``repeat`` taken ``repeat[motion]`` times (1 =
+    once; motions not named once). Why: two of the three motions start by fetching the tool, so
+    the start of picking is the minority choice; repeating its episodes balances what the model
+    sees at the neutral pose without new demonstrations."""
+    from dava_sim.layouts import MOTIONS
+
+    for motion, k in repeat.items():
+        if motion not in MOTIONS:
+            raise ValueError(f"motion_repeat: unknown motion {motion!r}; valid motions: "
+                             f"{', '.join(MOTIONS)}")
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ValueError(f"motion_repeat.{motion} must be a whole number >= 1, got {k!r}")
+    return [ep for ep in episodes for _ in range(repeat.get(ep.motion, 1))]
+
+
 class DemoDataModule(L.LightningDataModule):
     """Train/val splits of one HDF5 dataset (``dava_sim.dataset`` schema).
 
@@ -215,6 +231,8 @@ class DemoDataModule(L.LightningDataModule):
         num_workers: DataLoader workers (0: the data is in memory already).
         bucket_by_length: training batches hold episodes of one length
             (:class:`LengthBucketSampler`), so short episodes are not padded to long ones.
+        motion_repeat: ``{motion: k}``, each training episode of that motion taken k times per
+            epoch (:func:`repeat_motions`); the normalisation is fitted on the episodes once.
     """
 
     def __init__(
@@ -226,6 +244,7 @@ class DemoDataModule(L.LightningDataModule):
         num_workers: int = 0,
         shuffle: bool = True,
         bucket_by_length: bool = False,
+        motion_repeat: Mapping[str, int] | None = None,
     ) -> None:
         super().__init__()
         self.path = Path(path)
@@ -237,10 +256,13 @@ class DemoDataModule(L.LightningDataModule):
         self.num_workers = int(num_workers)
         self.shuffle = shuffle
         self.bucket_by_length = bool(bucket_by_length)
+        self.motion_repeat = dict(motion_repeat or {})
+        repeat_motions([], self.motion_repeat)  # bad names or counts fail here, before loading
         self.save_hyperparameters({
             "path": str(self.path), "batch_size": self.batch_size,
             "joint_range": list(self.joint_range), "augment": asdict(self.augment),
             "num_workers": self.num_workers, "bucket_by_length": self.bucket_by_length,
+            "motion_repeat": self.motion_repeat,
         })
         self._data: Dataset | None = None
         self._normalizer: Normalizer | None = None
@@ -264,7 +286,8 @@ class DemoDataModule(L.LightningDataModule):
         self._normalizer = Normalizer.fit(
             np.concatenate([a for ep in train for a in (ep.joint, ep.action)]), self.joint_range)
         neutral = self.neutral_index
-        self.train_set = EpisodeDataset(train, self._normalizer, neutral)
+        self.train_set = EpisodeDataset(repeat_motions(train, self.motion_repeat),
+                                        self._normalizer, neutral)
         self.val_set = EpisodeDataset(data.splits.get("val", []), self._normalizer, neutral)
 
     def _check_consistent(self, data: Dataset) -> None:

@@ -60,6 +60,16 @@ class AugmentSettings:
 
 
 @dataclass
+class MotionRepeatSettings:
+    """Times per epoch each training episode of a motion is taken
+    (:func:`dava_core.data.datamodule.repeat_motions`)."""
+
+    picking: int = 1
+    dragging: int = 1
+    consecutive: int = 1
+
+
+@dataclass
 class DataConfig:
     """The demonstration dataset and how batches are drawn from it."""
 
@@ -71,6 +81,8 @@ class DataConfig:
     num_workers: int = 0
     max_train_episodes: int | None = None  # None: all
     bucket_by_length: bool = False  # batches of equal-length episodes (no padding compute)
+    # each training episode of a motion k times per epoch (quick: picking 2)
+    motion_repeat: MotionRepeatSettings = field(default_factory=MotionRepeatSettings)
     augment: AugmentSettings = field(default_factory=AugmentSettings)
 
 
@@ -267,6 +279,12 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
         AugmentConfig(**dict(cfg.data.augment))
     except ValueError as exc:
         raise ConfigError(f"data.{exc}") from None
+    from dava_core.data.datamodule import repeat_motions
+
+    try:
+        repeat_motions([], dict(cfg.data.motion_repeat))
+    except ValueError as exc:
+        raise ConfigError(f"data.{exc}") from None
     _positive(t.val_every_n_epochs, "trainer.val_every_n_epochs")
     _positive(t.checkpoint_every_n_epochs, "trainer.checkpoint_every_n_epochs")
     if t.gradient_clip_val is not None:
@@ -375,7 +393,8 @@ def check_dataset_matches(cfg: Any) -> dict[str, Any]:
     path = Path(cfg.data.path)
     if not path.is_file():
         raise ConfigError(f"dataset file {path} does not exist (data.path); create it with "
-                          f"`dava-collect` or point data.path at an existing file")
+                          f"`make collect` (data/quick.h5, the quick and cpu presets' dataset) or "
+                          f"`dava-collect --out {path}`, or point data.path at an existing file")
     try:
         attrs = read_attrs(path)
     except DatasetError as exc:

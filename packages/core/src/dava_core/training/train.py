@@ -39,6 +39,7 @@ def fit_model(
     joint_range: Sequence[float] = (0.1, 0.9),
     augment: dict[str, float | int] | None = None,
     bucket_by_length: bool = False,
+    motion_repeat: dict[str, int] | None = None,
     gradient_clip_val: float | None = None,
     checkpoint_every_n_epochs: int = 1,
     val_every_n_epochs: int = 1,
@@ -62,7 +63,8 @@ def fit_model(
     L.seed_everything(seed, workers=True)
     out = Path(out_dir)
     dm = DemoDataModule(data_path, batch_size=batch_size, joint_range=joint_range,
-                        augment=augment, bucket_by_length=bucket_by_length)
+                        augment=augment, bucket_by_length=bucket_by_length,
+                        motion_repeat=motion_repeat)
     dm.setup("fit")
     module = build_module(model_name, joint_dim=dm.joint_dim, model=model, loss=loss, lr=lr,
                           normalizer=dm.normalizer.to_dict(), image_size=list(dm.image_size),

@@ -6,6 +6,10 @@ image_width: 64
 batch_size: 5
 num_workers: 0
 max_train_episodes: null
+motion_repeat:         # each training episode of a motion k times per epoch (1 = once)
+  picking: 1
+  dragging: 1
+  consecutive: 1
 bucket_by_length: true # batches of equal-length episodes: ~30% fewer recurrent steps per epoch
 augment:               # training-time augmentation, 0 = off (dava_core.data.datamodule.AugmentConfig)
   brightness: 0.0      # max shift of a sequence's pixels ([0, 1] units)
