@@ -28,6 +28,10 @@ $(STAMP): $(INSTALL_INPUTS)
 	@echo "dava: .venv ready"
 
 DATA := data/tooluse.h5
+# The quick and cpu presets' dataset (data.name=quick, docs/models.md "Training recipe"): two
+# demonstrations per training layout (24 per motion), positions jittered by up to 3 cm. Seed 1:
+# seed 0's draw puts one distant bottle 1 cm beyond the distant range, where the drag fails.
+QUICK_COLLECT = --jitter 0.03 --demos-per-layout 2 --seed 1
 
 # Table I: collect (kept when up to date), the sweep (six models + the expert, one seed; cells
 # with a FINISHED run are skipped, killed ones resumed: re-run `make table` after an
@@ -40,8 +44,13 @@ TABLE_PRESET ?= quick
 TABLE_OVERRIDES ?=
 TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
 COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --image-size 32
+COLLECT_quick = --out "$$home/data/quick.h5" $(QUICK_COLLECT)
+COLLECT_cpu = $(COLLECT_quick)
+DATA_smoke = data/smoke.h5
+DATA_quick = data/quick.h5
+DATA_cpu = data/quick.h5
 TABLE_COLLECT = $(or $(COLLECT_$(TABLE_PRESET)),--out "$$home/$(DATA)")
-TABLE_DATA = $(if $(COLLECT_$(TABLE_PRESET)),"$$home/data/$(TABLE_PRESET).h5","$$home/$(DATA)")
+TABLE_DATA = "$$home/$(or $(DATA_$(TABLE_PRESET)),$(DATA))"
 
 # The contact sheet and the report are drawn after the sweep: written before it, a regenerated
 # (tracked) figure would make every run's provenance read "dirty".
@@ -67,8 +76,10 @@ analysis: install
 	run=$$($(BIN)/python -c "from dava_core.analysis.lstm_pca import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
 	$(BIN)/dava-pca --run-id $$run --out "$$home/reports/$(TABLE_EXPERIMENT)/lstm_pca.png"
 
+# The default presets' dataset (quick, cpu); `dava-collect --out data/tooluse.h5` is the paper's
+# 12 demonstrations per motion (experiment=paper).
 collect: install
-	$(BIN)/dava-collect --out $(DATA)
+	$(BIN)/dava-collect --out data/quick.h5 $(QUICK_COLLECT)
 
 test: install
 	$(BIN)/python -m pytest

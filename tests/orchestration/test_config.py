@@ -43,6 +43,18 @@ def test_paper_preset_has_the_papers_settings(tmp_path: Path) -> None:
     assert cfg.eval.trials_per_motion == 30
 
 
+def test_quick_and_cpu_train_on_the_quick_dataset(tmp_path: Path) -> None:
+    # `make collect` / `make table` write data/quick.h5 (24 demonstrations per motion); the paper
+    # preset keeps the paper's 12 in data/tooluse.h5; quick and cpu take the picking episodes
+    # twice per epoch
+    for preset, name, picking in (("quick", "quick", 2), ("cpu", "quick", 2),
+                                  ("paper", "tooluse", 1)):
+        cfg = _compose("config", [f"experiment={preset}"], tmp_path)
+        assert cfg.data.name == name and cfg.data.path.endswith(f"data/{name}.h5")
+        assert dict(cfg.data.motion_repeat) == {"picking": picking, "dragging": 1,
+                                                "consecutive": 1}
+
+
 @pytest.mark.parametrize("model", dc.MODELS)
 def test_every_model_composes(model: str, tmp_path: Path) -> None:
     cfg = _compose("config", [f"model={model}"], tmp_path)
@@ -59,10 +71,13 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
     if model in ("active_layered", "active_single", "passive_layered", "passive_single"):
         # every attention variant takes the shared recipe file (recipe/shared/attention_family)
         # under quick, and cpu takes quick's (conf/recipe/cpu/<model>.yaml includes them)
-        assert (cfg.model.alpha_feat, cfg.model.alpha_coord, cfg.model.alpha_joint) == \
-            (0.0, 0.0, 0.9)
+        assert (cfg.model.alpha_feat, cfg.model.alpha_coord, cfg.model.alpha_joint,
+                cfg.model.query_norm) == (0.0, 0.0, 0.9, 3.16)
         cpu = _compose("config", [f"model={model}", "experiment=cpu"], tmp_path).model
-        assert (cpu.alpha_feat, cpu.alpha_coord, cpu.alpha_joint) == (0.0, 0.0, 0.9)
+        assert (cpu.alpha_feat, cpu.alpha_coord, cpu.alpha_joint, cpu.query_norm) == \
+            (0.0, 0.0, 0.9, 3.16)
+        paper = _compose("config", [f"model={model}", "experiment=paper"], tmp_path).model
+        assert paper.query_norm is None  # the paper's unbounded queries
     if model == "fcn_attention":  # a baseline keeps its own losses in every preset
         assert cfg.model.alpha_coord == 0.1
 
@@ -162,6 +177,7 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     # the augment amounts are AugmentConfig's own checks, named as the Hydra keys
     ("data.augment.joint_noise=-0.1", "data.augment.joint_noise must be >= 0 (0 = off), got -0.1"),
     ("data.augment.joint_dropout=1.5", "data.augment.joint_dropout is a probability in [0, 1]"),
+    ("data.motion_repeat.picking=0", "data.motion_repeat.picking must be a whole number >= 1"),
 ])
 def test_bad_config_gives_its_message(override: str, message: str, tmp_path: Path) -> None:
     cfg = _compose("config", [override], tmp_path)
