@@ -273,15 +273,12 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
         raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
     _positive(t.attention_lr_scale, "trainer.attention_lr_scale")
     _positive(cfg.data.batch_size, "data.batch_size")
-    from dava_core.data.datamodule import AugmentConfig  # its own checks, named data.augment.*
+    # the data module's own checks, their messages named as the Hydra keys (data.augment.*,
+    # data.motion_repeat.*)
+    from dava_core.data.datamodule import AugmentConfig, repeat_motions
 
     try:
         AugmentConfig(**dict(cfg.data.augment))
-    except ValueError as exc:
-        raise ConfigError(f"data.{exc}") from None
-    from dava_core.data.datamodule import repeat_motions
-
-    try:
         repeat_motions([], dict(cfg.data.motion_repeat))
     except ValueError as exc:
         raise ConfigError(f"data.{exc}") from None
