@@ -110,6 +110,25 @@ def test_query_norm_fixes_every_heads_query_norm(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_tanh_values_bound_the_attended_features(name: str) -> None:
+    """Linear values grow with FCN2's weights (a_feat ~10-40 after training); ``tanh`` keeps
+    every a_feat in [-1, 1] whatever the weights, and leaves the heatmaps unchanged."""
+    img, joint = inputs()
+    linear, bounded = make(name), make(name, value_activation="tanh")  # same seed and weights
+    with torch.no_grad():
+        for m in (linear, bounded):
+            for p in m.fcn_value.parameters():
+                p.mul_(30.0)
+        lin, tan = linear(img, joint), bounded(img, joint)
+    assert lin["feat"].abs().max() > 2.0
+    assert tan["feat"].abs().max() <= 1.0 + 1e-5  # a convex combination of values in [-1, 1]
+    torch.testing.assert_close(tan["heatmaps"][:, 0], lin["heatmaps"][:, 0])  # same keys, query
+    assert make(name).cfg.value_activation == "linear"  # as printed by default
+    with pytest.raises(ValueError, match="value_activation must be one of linear, tanh"):
+        make(name, value_activation="relu")
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_joint_residual_anchors_the_command_to_the_input_joints(name: str) -> None:
     """With ``joint_residual`` the readout is the command minus the input joints: the same
     weights give exactly ``input + readout``, and a zero readout holds the arm where it is."""

@@ -72,12 +72,13 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
         # every attention variant takes the shared recipe file (recipe/shared/attention_family)
         # under quick, and cpu takes quick's (conf/recipe/cpu/<model>.yaml includes them)
         assert (cfg.model.alpha_feat, cfg.model.alpha_coord, cfg.model.alpha_joint,
-                cfg.model.query_norm) == (0.0, 0.0, 0.9, 3.16)
+                cfg.model.query_norm, cfg.model.value_activation) == (0.0, 0.0, 0.9, 3.16, "tanh")
         cpu = _compose("config", [f"model={model}", "experiment=cpu"], tmp_path).model
-        assert (cpu.alpha_feat, cpu.alpha_coord, cpu.alpha_joint, cpu.query_norm) == \
-            (0.0, 0.0, 0.9, 3.16)
+        assert (cpu.alpha_feat, cpu.alpha_coord, cpu.alpha_joint, cpu.query_norm,
+                cpu.value_activation) == (0.0, 0.0, 0.9, 3.16, "tanh")
         paper = _compose("config", [f"model={model}", "experiment=paper"], tmp_path).model
         assert paper.query_norm is None  # the paper's unbounded queries
+        assert paper.value_activation is None  # the model's default: linear, as printed
     if model == "fcn_attention":  # a baseline keeps its own losses in every preset
         assert cfg.model.alpha_coord == 0.1
 
@@ -126,6 +127,9 @@ def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Pat
      "model.query_norm does not apply to model 'vanilla_fcn'"),
     (["model=fcn_attention", "model.strides=[2,1]"], "model 'fcn_attention': strides needs 3"),
     (["model=vanilla_fcn", "model.q_dim=3"], "model.q_dim does not apply to model 'vanilla_fcn'"),
+    (["model.value_activation=relu"], "value_activation must be one of linear, tanh"),
+    (["model=fcn_attention", "model.value_activation=tanh"],
+     "model.value_activation does not apply to model 'fcn_attention'"),
 ])
 def test_model_keys_are_checked_against_the_module(overrides: list[str], message: str,
                                                    tmp_path: Path) -> None:

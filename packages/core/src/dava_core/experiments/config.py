@@ -120,6 +120,7 @@ class ModelConfig:
     query_norm: float | None = None  # every head's query rescaled to this L2 norm
     fcn_padding: str | None = None  # zeros | replicate
     joint_residual: bool | None = None  # the readout predicts command - input joints
+    value_activation: str | None = None  # FCN2's last layer: linear | tanh
     # -- the existing models: dava_baselines VanillaFCNConfig / FCNAttentionConfig
     conv_filters: list[int] | None = None
     kernel_size: int | None = None

@@ -37,6 +37,8 @@ from dava_core.models.plain_config import PlainConfig
 from dava_core.models.predictor import LayeredPredictor, SinglePredictor, State
 from dava_core.models.query import ActiveQuery, PassiveQuery
 
+VALUE_ACTIVATIONS = ("linear", "tanh")
+
 
 @dataclass(frozen=True)
 class ModelConfig(PlainConfig):
@@ -71,6 +73,11 @@ class ModelConfig(PlainConfig):
     # output is anchored to where the arm is (docs/models.md, "joint residual"). Off: the
     # readout gives the command itself, as printed.
     joint_residual: bool = False
+    # FCN2's last layer: "linear" (as printed) or "tanh", which bounds V_feat (and so a_feat, a
+    # convex combination of it) to (-1, 1). Linear values reach |a_feat| ~10-40 with large
+    # constant offsets, and the Layered feature LSTM, whose input they are, saturates: cell
+    # states up to 60, a sixth to half of its units pinned at |h| ~1 (docs/models.md).
+    value_activation: Literal["linear", "tanh"] = "linear"
 
     def __post_init__(self) -> None:
         if self.query not in ("active", "passive"):
@@ -84,6 +91,9 @@ class ModelConfig(PlainConfig):
             raise ValueError(f"query_init_std must be >= 0, got {self.query_init_std}")
         if self.query_norm is not None and self.query_norm <= 0:
             raise ValueError(f"query_norm must be > 0 or null (unbounded), got {self.query_norm}")
+        if self.value_activation not in VALUE_ACTIVATIONS:
+            raise ValueError(f"value_activation must be one of {', '.join(VALUE_ACTIVATIONS)}, "
+                             f"got {self.value_activation!r}")
 
 
 VARIANTS: dict[str, ModelConfig] = {
@@ -137,6 +147,8 @@ class VisuomotorAttentionModel(nn.Module):
         lead = images.shape[:-3]
         flat = images.reshape(-1, *images.shape[-3:])
         k, v = self.fcn_key(flat), self.fcn_value(flat)
+        if self.cfg.value_activation == "tanh":
+            v = torch.tanh(v)
         hw = (k.shape[-2], k.shape[-1])
         k = self.attention.split_key(k.reshape(*lead, *k.shape[1:]))
         v = self.attention.split_value(v.reshape(*lead, *v.shape[1:]))

@@ -6,7 +6,7 @@
 # clipping at 1, bf16 autocast (this CPU has AMX-bf16), batches of equal-length episodes, image
 # augmentation, input-joint noise 0.01, joint dropout 0.7 (a sequence's input joints held at its
 # first frame: the motion must be read from the image), and for the attention family the
-# queries at a fixed norm and no bi-directional attention terms
+# queries at a fixed norm, tanh feature values and no bi-directional attention terms
 # (recipe/shared/attention_family.yaml). The closed-loop success curve every 50 epochs (10
 # trials per motion at validation layouts), the attention probe every 10. 100 epochs are a time
 # budget, not convergence (the paper: 15000).
