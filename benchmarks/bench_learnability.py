@@ -1,6 +1,7 @@
-"""The blob check (dava_core.training.learnability) for all six models, and for the attention
-settings the paper prints (temperature sqrt(HW), zero initial queries). Prints figures; asserts
-nothing.
+"""The blob check (dava_core.training.learnability) for all six models, for the attention
+settings the paper prints (temperature sqrt(HW), zero initial queries) and for the quick/cpu
+recipe's settings of the four attention variants (``conf/recipe/shared/attention_family.yaml``:
+query norm, tanh values, no attention loss terms). Prints figures; asserts nothing.
 
 Per model: position error (image units; predicting the mean ~0.2), distance of the closest
 attention head to the blob, mean distance between heads (0 = identical heads), seconds.
@@ -12,20 +13,36 @@ from __future__ import annotations
 
 import argparse
 import time
+from importlib.resources import files
+from typing import Any
 
 import dava_baselines  # noqa: F401  (registers the baselines)
 import dava_core.models.family  # noqa: F401  (registers the four variants)
 import torch
+from dava_core.experiments.config import module_kwargs
 from dava_core.training.learnability import blob_check
+from omegaconf import OmegaConf
 
-CASES = [
-    ("active_layered", None),
-    ("active_layered", {"attention_temperature": None, "query_init_std": 0.0}),
-    ("active_single", None),
-    ("passive_layered", None),
-    ("passive_single", None),
-    ("fcn_attention", None),
-    ("vanilla_fcn", None),
+FAMILY = ("active_layered", "active_single", "passive_layered", "passive_single")
+PAPER_PRINTED = {"attention_temperature": None, "query_init_std": 0.0}
+
+
+def recipe_settings(name: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(model, loss) keys of the quick/cpu recipe for an attention variant, from its file."""
+    path = files("dava_core.conf") / "recipe" / "shared" / "attention_family.yaml"
+    keys = OmegaConf.to_container(OmegaConf.load(str(path)))
+    assert isinstance(keys, dict)
+    return module_kwargs(OmegaConf.create({"name": name, **keys}))
+
+
+# (model, settings label, model keys, loss keys)
+CASES: list[tuple[str, str, dict[str, Any] | None, dict[str, Any] | None]] = [
+    ("active_layered", "default", None, None),
+    ("active_layered", "paper-printed tau, zero queries", PAPER_PRINTED, None),
+    *[(n, "default", None, None) for n in FAMILY[1:]],
+    *[(n, "quick recipe", *recipe_settings(n)) for n in FAMILY],
+    ("fcn_attention", "default", None, None),
+    ("vanilla_fcn", "default", None, None),
 ]
 
 
@@ -40,10 +57,9 @@ def main() -> None:
           f"{a.blob}x{a.blob}-pixel blob")
     print(f"{'model':<18} {'settings':<34} {'pos_err':>8} {'head_dist':>9} {'spread':>7} "
           f"{'s':>6}")
-    for name, overrides in CASES:
+    for name, label, model, loss in CASES:
         t0 = time.perf_counter()
-        r = blob_check(name, steps=a.steps, blob=a.blob, model=overrides)
-        label = "paper-printed tau, zero queries" if overrides else "default"
+        r = blob_check(name, steps=a.steps, blob=a.blob, model=model, loss=loss)
         hd = f"{r.head_dist:.3f}" if r.head_dist is not None else "-"
         sp = f"{r.heads_spread:.3f}" if r.heads_spread is not None else "-"
         print(f"{name:<18} {label:<34} {r.pos_err:8.3f} {hd:>9} {sp:>7} "
