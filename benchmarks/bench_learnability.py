@@ -1,7 +1,8 @@
 """The blob check (dava_core.training.learnability) for all six models, for the attention
 settings the paper prints (temperature sqrt(HW), zero initial queries) and for the quick/cpu
-recipe's settings of the four attention variants (``conf/recipe/shared/attention_family.yaml``:
-query norm, tanh values, no attention loss terms). Prints figures; asserts nothing.
+recipe's settings of the four attention variants (composed as ``dava-train experiment=quick
+model=<variant>`` would: query norm, tanh values, no attention loss terms). Prints figures;
+asserts nothing.
 
 Per model: position error (image units; predicting the mean ~0.2), distance of the closest
 attention head to the blob, mean distance between heads (0 = identical heads), seconds.
@@ -12,27 +13,28 @@ Usage: .venv/bin/python benchmarks/bench_learnability.py [--steps 200] [--blob 4
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
-from importlib.resources import files
+from pathlib import Path
 from typing import Any
 
 import dava_baselines  # noqa: F401  (registers the baselines)
 import dava_core.models.family  # noqa: F401  (registers the four variants)
 import torch
 from dava_core.experiments.config import module_kwargs
+from dava_core.experiments.tune.trial_config import compose
 from dava_core.training.learnability import blob_check
-from omegaconf import OmegaConf
 
 FAMILY = ("active_layered", "active_single", "passive_layered", "passive_single")
 PAPER_PRINTED = {"attention_temperature": None, "query_init_std": 0.0}
 
 
 def recipe_settings(name: str) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(model, loss) keys of the quick/cpu recipe for an attention variant, from its file."""
-    path = files("dava_core.conf") / "recipe" / "shared" / "attention_family.yaml"
-    keys = OmegaConf.to_container(OmegaConf.load(str(path)))
-    assert isinstance(keys, dict)
-    return module_kwargs(OmegaConf.create({"name": name, **keys}))
+    """(model, loss) keys of the quick recipe for a model: ``dava-train experiment=quick
+    model=<name>`` composed by Hydra, so the figures are those of what the table trains."""
+    with tempfile.TemporaryDirectory() as out:
+        cfg = compose(["experiment=quick", f"model={name}"], Path(out))
+    return module_kwargs(cfg.model)
 
 
 # (model, settings label, model keys, loss keys)
