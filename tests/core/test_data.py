@@ -141,6 +141,31 @@ def test_joint_hold_steps_holds_only_a_prefix(make_dataset) -> None:
     assert len(spans) > 1  # the prefix length is drawn, not fixed
 
 
+def test_image_hold_holds_the_first_frame_over_a_prefix(make_dataset) -> None:
+    """With image_hold=1, image_hold_steps=k every sequence shows its first frame over its
+    first 1..k steps, then its own frames; joints and targets never change."""
+    dm = DemoDataModule(make_dataset(lengths=(12, 12, 12, 12)), batch_size=4, shuffle=False)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    assert not torch.equal(batch["image"][:, 1], batch["image"][:, 0])  # frames differ
+    k = 5
+    spans = set()
+    for seed in range(8):
+        out = augment_batch(batch, AugmentConfig(image_hold=1.0, image_hold_steps=k),
+                            torch.Generator().manual_seed(seed))
+        assert torch.equal(out["target"], batch["target"])
+        assert torch.equal(out["joint_in"], batch["joint"])
+        for i in range(4):
+            same = (out["image"][i] == batch["image"][i, :1]).flatten(1).all(-1)  # (T,)
+            span = int(same.long().cumprod(0).sum())
+            assert 1 <= span <= k
+            assert torch.equal(out["image"][i, span:], batch["image"][i, span:])
+            spans.add(span)
+    assert len(spans) > 1  # the prefix length is drawn, not fixed
+    never = augment_batch(batch, AugmentConfig(image_hold=0.0, image_hold_steps=k))
+    assert torch.equal(never["image"], batch["image"])
+
+
 def test_wrong_schema_version_is_a_clear_error(make_dataset) -> None:
     path = make_dataset()
     with h5py.File(path, "r+") as f:
@@ -164,7 +189,9 @@ def test_missing_file_is_a_clear_error(tmp_path) -> None:
 
 @pytest.mark.parametrize("bad", [{"joint_noise": -0.1}, {"brightness": float("nan")},
                                  {"joint_dropout": 1.5}, {"joint_hold_steps": 2.5},
-                                 {"joint_hold_steps": -1}])
+                                 {"joint_hold_steps": -1}, {"image_hold": 1.5},
+                                 {"image_hold_steps": 1.5},
+                                 {"image_hold": 0.5, "image_hold_steps": 0}])
 def test_augment_config_refuses_bad_amounts(bad: dict) -> None:
     key = next(iter(bad))
     with pytest.raises(ValueError, match=f"augment.{key}"):

@@ -52,6 +52,12 @@ class AugmentConfig:
     first j steps, j drawn uniformly from 1..k per sequence, the demonstrated joints after. The
     closed loop starts like that: the arm has barely moved when the motion must be chosen, and
     later the joints are the model's best guide to where the arm is.
+    image_hold: probability that a sequence's input *images* are held at its first frame over
+    its first j steps, j drawn uniformly from 1..``image_hold_steps`` per sequence (the
+    demonstrated frames after; targets unchanged). Teacher-forced, the frames after the first
+    show the demonstrated arm already moving towards the bottle or the tool, so the start of a
+    motion can be copied from them; in closed loop those frames show the model's own start.
+    Held, the first commands must come from the first frame: from where the bottle is.
     """
 
     brightness: float = 0.0
@@ -60,6 +66,8 @@ class AugmentConfig:
     joint_noise: float = 0.0
     joint_dropout: float = 0.0
     joint_hold_steps: int = 0
+    image_hold: float = 0.0
+    image_hold_steps: int = 0
 
     def __post_init__(self) -> None:
         # The one check of these amounts: the Hydra config's validation calls it too (naming
@@ -71,10 +79,17 @@ class AugmentConfig:
         if self.joint_dropout > 1:
             raise ValueError(f"augment.joint_dropout is a probability in [0, 1], got "
                              f"{self.joint_dropout!r}")
-        if float(self.joint_hold_steps) != int(self.joint_hold_steps):
-            raise ValueError(f"augment.joint_hold_steps counts steps (an integer), got "
-                             f"{self.joint_hold_steps!r}")
-        object.__setattr__(self, "joint_hold_steps", int(self.joint_hold_steps))  # frozen
+        if self.image_hold > 1:
+            raise ValueError(f"augment.image_hold is a probability in [0, 1], got "
+                             f"{self.image_hold!r}")
+        for key in ("joint_hold_steps", "image_hold_steps"):
+            value = getattr(self, key)
+            if float(value) != int(value):
+                raise ValueError(f"augment.{key} counts steps (an integer), got {value!r}")
+            object.__setattr__(self, key, int(value))  # frozen
+        if self.image_hold > 0 and self.image_hold_steps < 1:
+            raise ValueError(f"augment.image_hold={self.image_hold!r} needs "
+                             "augment.image_hold_steps >= 1 (how many first steps to hold)")
 
     @property
     def enabled(self) -> bool:
@@ -137,10 +152,16 @@ class Collate:
 
 def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
                   generator: torch.Generator | None = None) -> dict[str, Tensor]:
-    """Colour jitter + noise on ``image`` and noise on ``joint_in``; ``joint`` is untouched."""
+    """Image hold, colour jitter + noise on ``image``; joint hold and noise on ``joint_in``;
+    ``joint`` and ``target`` are untouched."""
     image = batch["image"]
-    b = image.shape[0]
+    b, t = image.shape[:2]
     shape = (b, 1, 1, 1, 1)
+    if cfg.image_hold > 0:
+        held = torch.rand(b, generator=generator) < cfg.image_hold  # (B,)
+        span = torch.randint(1, cfg.image_hold_steps + 1, (b,), generator=generator)
+        hold = held[:, None] & (torch.arange(t)[None, :] < span[:, None])  # (B, T)
+        image = torch.where(hold[:, :, None, None, None], image[:, :1], image)
     if cfg.contrast > 0:
         mean = image.mean(dim=(1, 2, 3, 4), keepdim=True)
         factor = 1 + (torch.rand(shape, generator=generator) * 2 - 1) * cfg.contrast

@@ -57,6 +57,8 @@ class AugmentSettings:
     joint_noise: float = 0.0  # Gaussian std on the input joints (normalised units)
     joint_dropout: float = 0.0  # P(a sequence's input joints are held at its first frame)
     joint_hold_steps: int = 0  # 0: held for the whole sequence; k: for its first 1..k steps
+    image_hold: float = 0.0  # P(a sequence's images are held at its first frame, first steps)
+    image_hold_steps: int = 0  # k: the images held over the first 1..k steps
 
 
 @dataclass

@@ -17,3 +17,5 @@ augment:               # training-time augmentation, 0 = off (dava_core.data.dat
   image_noise: 0.0     # per-pixel Gaussian std
   joint_noise: 0.0     # Gaussian std on the input joints (normalised units; targets stay clean)
   joint_dropout: 0.0   # P(a sequence's input joints are held at its first frame: read the motion from images)
+  image_hold: 0.0      # P(a sequence's images are held at its first frame over its first steps)
+  image_hold_steps: 0  # how many: 1..k drawn per sequence (the start must come from frame 0)
