@@ -11,9 +11,12 @@ from dava_core.data.datamodule import (
     DemoDataModule,
     LengthBucketSampler,
     augment_batch,
+    hold_images,
+    later_anchors,
 )
 from dava_core.data.normalize import Normalizer
 from dava_sim.dataset import DatasetError
+from torch import Tensor
 
 
 def test_batches_pad_to_longest_with_mask(make_dataset) -> None:
@@ -164,6 +167,38 @@ def test_image_hold_holds_the_first_frame_over_a_prefix(make_dataset) -> None:
     assert len(spans) > 1  # the prefix length is drawn, not fixed
     never = augment_batch(batch, AugmentConfig(image_hold=0.0, image_hold_steps=k))
     assert torch.equal(never["image"], batch["image"])
+
+
+def test_image_hold_at_stages_also_holds_each_later_start_from_neutral() -> None:
+    """image_hold_at="stages": besides the first frame, the last neutral frame before a later
+    start of motion (consecutive's pick after the drag) is held over its next 1..k steps; a
+    neutral tail before padding is no start; "start" leaves the later start alone."""
+    b, t, k = 3, 30, 3
+    image = torch.rand(b, t, 3, 4, 4)
+    neutral = torch.zeros(b, t, dtype=torch.bool)
+    neutral[:, 0] = neutral[:, 14:16] = neutral[:, 26:28] = True
+    mask = torch.ones(b, t, dtype=torch.bool)
+    mask[:, 28:] = False  # padding after a neutral tail
+    assert later_anchors(neutral[0], mask[0]) == [15]
+
+    def leading(out: Tensor, i: int, a: int) -> int:
+        same = (out[i, a:] == image[i, a]).flatten(1).all(-1)
+        return int(same.long().cumprod(0).sum())
+
+    spans = set()
+    for seed in range(6):
+        cfg = AugmentConfig(image_hold=1.0, image_hold_steps=k, image_hold_at="stages")
+        out = hold_images(image, neutral, mask, cfg, torch.Generator().manual_seed(seed))
+        for i in range(b):
+            assert 1 <= leading(out, i, 0) <= k and 1 <= leading(out, i, 15) <= k
+            spans.add(leading(out, i, 15))
+            assert torch.equal(out[i, 15 + k:], image[i, 15 + k:])  # the tail is untouched
+        start = hold_images(image, neutral, mask, AugmentConfig(image_hold=1.0, image_hold_steps=k),
+                            torch.Generator().manual_seed(seed))
+        assert torch.equal(start[:, 4:], image[:, 4:])
+    assert len(spans) > 1
+    with pytest.raises(ValueError, match="augment.image_hold_at"):
+        AugmentConfig(image_hold_at="middle")
 
 
 def test_wrong_schema_version_is_a_clear_error(make_dataset) -> None:

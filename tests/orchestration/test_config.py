@@ -181,6 +181,9 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     # the augment amounts are AugmentConfig's own checks, named as the Hydra keys
     ("data.augment.joint_noise=-0.1", "data.augment.joint_noise must be >= 0 (0 = off), got -0.1"),
     ("data.augment.joint_dropout=1.5", "data.augment.joint_dropout is a probability in [0, 1]"),
+    ("data.augment.image_hold=0.5", "data.augment.image_hold=0.5 needs image_hold_steps >= 1"),
+    ("data.augment.image_hold_at=middle",
+     "data.augment.image_hold_at must be one of start, stages"),
     ("data.motion_repeat.picking=0", "data.motion_repeat.picking must be a whole number >= 1"),
 ])
 def test_bad_config_gives_its_message(override: str, message: str, tmp_path: Path) -> None:

@@ -37,6 +37,9 @@ from dava_core.data.normalize import Normalizer
 NEUTRAL_PHASE = "neutral"
 
 
+IMAGE_HOLD_AT = ("start", "stages")
+
+
 @dataclass(frozen=True)
 class AugmentConfig:
     """Training-time augmentation; every amount 0 (off) by default.
@@ -58,6 +61,10 @@ class AugmentConfig:
     show the demonstrated arm already moving towards the bottle or the tool, so the start of a
     motion can be copied from them; in closed loop those frames show the model's own start.
     Held, the first commands must come from the first frame: from where the bottle is.
+    image_hold_at: ``"start"`` holds only the first frame as above; ``"stages"`` also holds
+    the last neutral frame before every later start of motion (consecutive: the pick after the
+    drag starts from neutral, and where it goes must come from where the drag left the bottle),
+    each over its own 1..``image_hold_steps`` steps.
     """
 
     brightness: float = 0.0
@@ -68,12 +75,18 @@ class AugmentConfig:
     joint_hold_steps: int = 0
     image_hold: float = 0.0
     image_hold_steps: int = 0
+    image_hold_at: str = "start"
 
     def __post_init__(self) -> None:
         # The one check of these amounts: the Hydra config's validation calls it too (naming
         # data.augment.*), so `fit_model(augment=...)` callers get the same message instead of
         # noise with a negative std or a silent no-op.
+        if self.image_hold_at not in IMAGE_HOLD_AT:
+            raise ValueError(f"augment.image_hold_at must be one of {', '.join(IMAGE_HOLD_AT)}, "
+                             f"got {self.image_hold_at!r}")
         for key, value in asdict(self).items():
+            if key == "image_hold_at":
+                continue
             if not value >= 0:
                 raise ValueError(f"augment.{key} must be >= 0 (0 = off), got {value!r}")
         if self.joint_dropout > 1:
@@ -89,11 +102,11 @@ class AugmentConfig:
             object.__setattr__(self, key, int(value))  # frozen
         if self.image_hold > 0 and self.image_hold_steps < 1:
             raise ValueError(f"augment.image_hold={self.image_hold!r} needs "
-                             "augment.image_hold_steps >= 1 (how many first steps to hold)")
+                             "image_hold_steps >= 1 (how many first steps to hold)")
 
     @property
     def enabled(self) -> bool:
-        return any(v > 0 for v in asdict(self).values())
+        return any(v > 0 for k, v in asdict(self).items() if k != "image_hold_at")
 
 
 class EpisodeDataset(TorchDataset):
@@ -158,10 +171,7 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     b, t = image.shape[:2]
     shape = (b, 1, 1, 1, 1)
     if cfg.image_hold > 0:
-        held = torch.rand(b, generator=generator) < cfg.image_hold  # (B,)
-        span = torch.randint(1, cfg.image_hold_steps + 1, (b,), generator=generator)
-        hold = held[:, None] & (torch.arange(t)[None, :] < span[:, None])  # (B, T)
-        image = torch.where(hold[:, :, None, None, None], image[:, :1], image)
+        image = hold_images(image, batch["neutral"], batch["mask"], cfg, generator)
     if cfg.contrast > 0:
         mean = image.mean(dim=(1, 2, 3, 4), keepdim=True)
         factor = 1 + (torch.rand(shape, generator=generator) * 2 - 1) * cfg.contrast
@@ -185,6 +195,32 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
         joint_in = joint_in + noise
     out["joint_in"] = joint_in
     return out
+
+
+def later_anchors(neutral: Tensor, mask: Tensor) -> list[int]:
+    """Neutral frames followed by a valid non-neutral one, after the first frame: where a later
+    motion starts from (neutral, mask: (T,) bool)."""
+    starts = neutral[:-1] & ~neutral[1:] & mask[1:]
+    return [int(t) for t in torch.nonzero(starts).flatten() if int(t) > 0]
+
+
+def hold_images(image: Tensor, neutral: Tensor, mask: Tensor, cfg: AugmentConfig,
+                generator: torch.Generator | None = None) -> Tensor:
+    """``image`` (B, T, 3, H, W) with, in each sequence drawn (probability ``cfg.image_hold``),
+    its first frame repeated over its first 1..``image_hold_steps`` steps, and with
+    ``image_hold_at="stages"`` each later start's neutral frame likewise over its own span
+    (:class:`AugmentConfig`)."""
+    b, t = image.shape[:2]
+    held = torch.rand(b, generator=generator) < cfg.image_hold  # (B,)
+    span = torch.randint(1, cfg.image_hold_steps + 1, (b,), generator=generator)
+    src = torch.arange(t).repeat(b, 1)  # (B, T): the frame each step shows
+    for i in torch.nonzero(held).flatten().tolist():
+        src[i, :int(span[i])] = 0
+        if cfg.image_hold_at == "stages":
+            for a in later_anchors(neutral[i], mask[i]):
+                j = int(torch.randint(1, cfg.image_hold_steps + 1, (1,), generator=generator))
+                src[i, a:a + j] = a
+    return torch.gather(image, 1, src[:, :, None, None, None].expand_as(image))
 
 
 class LengthBucketSampler(Sampler[list[int]]):
