@@ -201,6 +201,29 @@ def test_image_hold_at_stages_also_holds_each_later_start_from_neutral() -> None
         AugmentConfig(image_hold_at="middle")
 
 
+def test_tail_hold_continues_each_sequence_at_its_final_rest(make_dataset) -> None:
+    """tail_hold_steps=k: every sequence gets k more steps, all equal to its last valid frame
+    (images, input joints, targets), inside the mask; what came before is untouched."""
+    dm = DemoDataModule(make_dataset(lengths=(12, 8, 10)), batch_size=3, shuffle=False,
+                        bucket_by_length=False)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    k = 4
+    out = augment_batch(batch, AugmentConfig(tail_hold_steps=k))
+    lengths = batch["length"].tolist()
+    assert out["length"].tolist() == [n + k for n in lengths]
+    assert out["image"].shape[1] == batch["image"].shape[1] + k
+    for i, n in enumerate(lengths):
+        assert out["mask"][i].sum() == n + k and out["mask"][i, : n + k].all()
+        for key in ("image", "joint_in", "target"):
+            assert torch.equal(out[key][i, :n], batch[key][i, :n])
+            assert torch.equal(out[key][i, n:n + k], batch[key][i, n - 1:n].expand_as(
+                out[key][i, n:n + k]))
+        assert not out["neutral"][i, n + k:].any()  # padding stays out of every loss
+    with pytest.raises(ValueError, match="augment.tail_hold_steps"):
+        AugmentConfig(tail_hold_steps=2.5)
+
+
 def test_wrong_schema_version_is_a_clear_error(make_dataset) -> None:
     path = make_dataset()
     with h5py.File(path, "r+") as f:

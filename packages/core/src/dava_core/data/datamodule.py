@@ -65,6 +65,11 @@ class AugmentConfig:
     the last neutral frame before every later start of motion (consecutive: the pick after the
     drag starts from neutral, and where it goes must come from where the drag left the bottle),
     each over its own 1..``image_hold_steps`` steps.
+    tail_hold_steps: every sequence extended by this many steps of its last frame (image,
+    joints, command), in the loss: a demonstration ends at rest at neutral (holding the
+    bottle), and the closed loop runs on past it (the evaluation horizon is 1.2x the
+    demonstration), where a model that never saw the rest continue may do anything (measured:
+    Active+Layered lifts the bottle in consecutive, then opens the gripper at steps 133-136).
     """
 
     brightness: float = 0.0
@@ -76,6 +81,7 @@ class AugmentConfig:
     image_hold: float = 0.0
     image_hold_steps: int = 0
     image_hold_at: str = "start"
+    tail_hold_steps: int = 0
 
     def __post_init__(self) -> None:
         # The one check of these amounts: the Hydra config's validation calls it too (naming
@@ -95,7 +101,7 @@ class AugmentConfig:
         if self.image_hold > 1:
             raise ValueError(f"augment.image_hold is a probability in [0, 1], got "
                              f"{self.image_hold!r}")
-        for key in ("joint_hold_steps", "image_hold_steps"):
+        for key in ("joint_hold_steps", "image_hold_steps", "tail_hold_steps"):
             value = getattr(self, key)
             if float(value) != int(value):
                 raise ValueError(f"augment.{key} counts steps (an integer), got {value!r}")
@@ -167,6 +173,8 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
                   generator: torch.Generator | None = None) -> dict[str, Tensor]:
     """Image hold, colour jitter + noise on ``image``; joint hold and noise on ``joint_in``;
     ``joint`` and ``target`` are untouched."""
+    if cfg.tail_hold_steps > 0:
+        batch = extend_at_rest(batch, cfg.tail_hold_steps)
     image = batch["image"]
     b, t = image.shape[:2]
     shape = (b, 1, 1, 1, 1)
@@ -194,6 +202,27 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
         noise = torch.randn(batch["joint"].shape, generator=generator) * cfg.joint_noise
         joint_in = joint_in + noise
     out["joint_in"] = joint_in
+    return out
+
+
+TIME_KEYS = ("image", "joint", "joint_in", "target", "neutral")
+
+
+def extend_at_rest(batch: dict[str, Tensor], steps: int) -> dict[str, Tensor]:
+    """Every sequence of ``batch`` (time-major keys (B, T, ...), ``mask`` (B, T), ``length``
+    (B,)) continued for ``steps`` more steps by repeating its last valid frame; T grows by
+    ``steps``, and the mask and lengths with it."""
+    length = batch["length"]
+    t = batch["mask"].shape[1] + steps
+    src = torch.minimum(torch.arange(t)[None, :], (length - 1)[:, None])  # (B, T')
+    out = dict(batch)
+    for key in TIME_KEYS:
+        x = batch[key]
+        index = src.reshape(*src.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
+        out[key] = torch.gather(x, 1, index)
+    out["length"] = length + steps
+    out["mask"] = torch.arange(t)[None, :] < out["length"][:, None]
+    out["neutral"] = out["neutral"] & out["mask"]
     return out
 
 

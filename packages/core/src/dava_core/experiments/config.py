@@ -60,6 +60,7 @@ class AugmentSettings:
     image_hold: float = 0.0  # P(a sequence's images are held at its first frame, first steps)
     image_hold_steps: int = 0  # k: the images held over the first 1..k steps
     image_hold_at: str = "start"  # start: the first frame only; stages: every start from neutral
+    tail_hold_steps: int = 0  # each sequence continued this many steps at its final rest
 
 
 @dataclass
