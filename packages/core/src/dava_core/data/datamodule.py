@@ -90,17 +90,13 @@ class AugmentConfig:
         if self.image_hold_at not in IMAGE_HOLD_AT:
             raise ValueError(f"augment.image_hold_at must be one of {', '.join(IMAGE_HOLD_AT)}, "
                              f"got {self.image_hold_at!r}")
-        for key, value in asdict(self).items():
-            if key == "image_hold_at":
-                continue
+        for key, value in self._amounts().items():
             if not value >= 0:
                 raise ValueError(f"augment.{key} must be >= 0 (0 = off), got {value!r}")
-        if self.joint_dropout > 1:
-            raise ValueError(f"augment.joint_dropout is a probability in [0, 1], got "
-                             f"{self.joint_dropout!r}")
-        if self.image_hold > 1:
-            raise ValueError(f"augment.image_hold is a probability in [0, 1], got "
-                             f"{self.image_hold!r}")
+        for key in ("joint_dropout", "image_hold"):
+            if getattr(self, key) > 1:
+                raise ValueError(f"augment.{key} is a probability in [0, 1], got "
+                                 f"{getattr(self, key)!r}")
         for key in ("joint_hold_steps", "image_hold_steps", "tail_hold_steps"):
             value = getattr(self, key)
             if float(value) != int(value):
@@ -110,9 +106,13 @@ class AugmentConfig:
             raise ValueError(f"augment.image_hold={self.image_hold!r} needs "
                              "image_hold_steps >= 1 (how many first steps to hold)")
 
+    def _amounts(self) -> dict[str, float]:
+        """The numeric fields (every one but the ``image_hold_at`` choice)."""
+        return {k: v for k, v in asdict(self).items() if k != "image_hold_at"}
+
     @property
     def enabled(self) -> bool:
-        return any(v > 0 for k, v in asdict(self).items() if k != "image_hold_at")
+        return any(v > 0 for v in self._amounts().values())
 
 
 class EpisodeDataset(TorchDataset):
@@ -176,7 +176,7 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     if cfg.tail_hold_steps > 0:
         batch = extend_at_rest(batch, cfg.tail_hold_steps)
     image = batch["image"]
-    b, t = image.shape[:2]
+    b = image.shape[0]
     shape = (b, 1, 1, 1, 1)
     if cfg.image_hold > 0:
         image = hold_images(image, batch["neutral"], batch["mask"], cfg, generator)

@@ -19,4 +19,5 @@ augment:               # training-time augmentation, 0 = off (dava_core.data.dat
   joint_dropout: 0.0   # P(a sequence's input joints are held at its first frame: read the motion from images)
   image_hold: 0.0      # P(a sequence's images are held at its first frame over its first steps)
   image_hold_steps: 0  # how many: 1..k drawn per sequence (the start must come from frame 0)
+  image_hold_at: start # start: the first frame; stages: also before each later start from neutral
   tail_hold_steps: 0   # each sequence continued this many steps at its final rest (in the loss)
