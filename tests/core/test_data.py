@@ -123,6 +123,12 @@ def test_joint_dropout_holds_whole_sequences_at_their_first_frame(make_dataset) 
     assert torch.equal(always["joint_in"], batch["joint"][:, :1].expand_as(batch["joint"]))
 
 
+def leading_run(x: Tensor, frame: Tensor) -> int:
+    """How many leading steps of ``x`` (T, ...) equal ``frame`` (...)."""
+    same = (x == frame).flatten(1).all(-1)  # (T,)
+    return int(same.long().cumprod(0).sum())
+
+
 def test_joint_hold_steps_holds_only_a_prefix(make_dataset) -> None:
     """With joint_hold_steps=k a dropped sequence is held for its first 1..k steps, then its
     demonstrated joints return; the targets never change."""
@@ -136,8 +142,7 @@ def test_joint_hold_steps_holds_only_a_prefix(make_dataset) -> None:
                             torch.Generator().manual_seed(seed))
         assert torch.equal(out["target"], batch["target"])
         for i in range(4):
-            same = (out["joint_in"][i] == batch["joint"][i, :1]).all(-1)  # (T,)
-            span = int(same.long().cumprod(0).sum())  # leading steps equal to frame 0
+            span = leading_run(out["joint_in"][i], batch["joint"][i, 0])
             assert 1 <= span <= k
             torch.testing.assert_close(out["joint_in"][i, span:], batch["joint"][i, span:])
             spans.add(span)
@@ -159,8 +164,7 @@ def test_image_hold_holds_the_first_frame_over_a_prefix(make_dataset) -> None:
         assert torch.equal(out["target"], batch["target"])
         assert torch.equal(out["joint_in"], batch["joint"])
         for i in range(4):
-            same = (out["image"][i] == batch["image"][i, :1]).flatten(1).all(-1)  # (T,)
-            span = int(same.long().cumprod(0).sum())
+            span = leading_run(out["image"][i], batch["image"][i, 0])
             assert 1 <= span <= k
             assert torch.equal(out["image"][i, span:], batch["image"][i, span:])
             spans.add(span)
@@ -182,8 +186,7 @@ def test_image_hold_at_stages_also_holds_each_later_start_from_neutral() -> None
     assert later_anchors(neutral[0], mask[0]) == [15]
 
     def leading(out: Tensor, i: int, a: int) -> int:
-        same = (out[i, a:] == image[i, a]).flatten(1).all(-1)
-        return int(same.long().cumprod(0).sum())
+        return leading_run(out[i, a:], image[i, a])
 
     spans = set()
     for seed in range(6):
