@@ -46,8 +46,8 @@ def test_paper_preset_has_the_papers_settings(tmp_path: Path) -> None:
 def test_quick_and_cpu_train_on_the_quick_dataset(tmp_path: Path) -> None:
     # `make collect` / `make table` write data/quick.h5 (24 demonstrations per motion); the paper
     # preset keeps the paper's 12 in data/tooluse.h5; quick and cpu take the picking episodes
-    # twice per epoch
-    for preset, name, picking in (("quick", "quick", 2), ("cpu", "quick", 2),
+    # three times per epoch
+    for preset, name, picking in (("quick", "quick", 3), ("cpu", "quick", 3),
                                   ("paper", "tooluse", 1)):
         cfg = _compose("config", [f"experiment={preset}"], tmp_path)
         assert cfg.data.name == name and cfg.data.path.endswith(f"data/{name}.h5")
@@ -181,7 +181,7 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     # the augment amounts are AugmentConfig's own checks, named as the Hydra keys
     ("data.augment.joint_noise=-0.1", "data.augment.joint_noise must be >= 0 (0 = off), got -0.1"),
     ("data.augment.joint_dropout=1.5", "data.augment.joint_dropout is a probability in [0, 1]"),
-    ("data.augment.image_hold=0.5", "data.augment.image_hold=0.5 needs image_hold_steps >= 1"),
+    ("data.augment.image_hold_steps=0", "data.augment.image_hold=0.5 needs image_hold_steps >= 1"),
     ("data.augment.image_hold_at=middle",
      "data.augment.image_hold_at must be one of start, stages"),
     ("data.motion_repeat.picking=0", "data.motion_repeat.picking must be a whole number >= 1"),

@@ -1,11 +1,14 @@
 # @package _global_
-# `make table` on a 2-core CPU: all six models + the expert, one seed, in about 80 minutes.
+# `make table` on a 2-core CPU: all six models + the expert, one seed, in about 100 minutes.
 # The recipe (docs/models.md, "Training recipe"; every lever measured there): command labels,
 # the quick dataset (`make collect`: 24 demonstrations per motion, 3 cm position jitter), the
-# picking episodes taken twice per epoch, Adam lr 3e-3 annealed by a cosine to 3e-5, gradient
+# picking episodes taken three times per epoch, Adam lr 3e-3 annealed by a cosine to 3e-5, gradient
 # clipping at 1, bf16 autocast (this CPU has AMX-bf16), batches of equal-length episodes, image
 # augmentation, input-joint noise 0.01, joint dropout 0.7 (a sequence's input joints held at its
-# first frame: the motion must be read from the image), and for the attention family the
+# first frame: the motion must be read from the image), image hold 0.5 over 1..10 steps (a
+# sequence's input images held at its first frame: the start must be chosen from it), tail
+# hold 12 (every training sequence continued 12 steps at its final rest: the closed loop runs
+# past the demonstration's end), and for the attention family the
 # queries at a fixed norm, tanh feature values and no bi-directional attention terms
 # (recipe/shared/attention_family.yaml). The closed-loop success curve every 50 epochs (10
 # trials per motion at validation layouts), the attention probe every 10. 100 epochs are a time
@@ -15,13 +18,16 @@ data:
   name: quick   # data/quick.h5, written by `make collect` (and `make table`)
   batch_size: 5
   motion_repeat:
-    picking: 2  # picking's start is the minority choice (dragging and consecutive fetch the tool)
+    picking: 3  # picking's start is the minority choice (dragging and consecutive fetch the tool)
   augment:
     brightness: 0.05
     contrast: 0.1
     image_noise: 0.01
     joint_noise: 0.01
     joint_dropout: 0.7
+    image_hold: 0.5
+    image_hold_steps: 10
+    tail_hold_steps: 12
 trainer:
   max_epochs: 100
   lr: 0.003
