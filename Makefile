@@ -87,8 +87,10 @@ test: install
 lint: install
 	$(BIN)/ruff check packages tests benchmarks
 
+# bench_epoch.py times epochs on the quick dataset: collected first if missing (about 40 s).
 bench: install
-	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@$(BIN)/dava-collect --out data/quick.h5 $(QUICK_COLLECT) --skip-existing --quiet || exit $$?; \
+	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 # MLflow UI on the default backend (sqlite under the repo, or $DAVA_HOME); port: DAVA_UI_PORT.
 # optuna-dashboard on a study's storage (history, importances, parallel coordinates), loopback
