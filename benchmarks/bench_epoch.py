@@ -4,8 +4,9 @@ Prints figures; asserts nothing.
 Per setting (the recipe as `dava-train experiment=quick model=<model>` composes it, then the
 recipe with one lever taken back), on data/quick.h5 (`make collect`):
   * batches and recurrent steps per epoch (sum over batches of B x T, tail hold included);
-  * seconds of one training epoch (forward + backward + Adam, bf16 autocast as the recipe
-    sets it, no validation, no probes), with the given torch threads.
+  * seconds of one training epoch, timed inside Lightning's epoch (forward + backward + Adam,
+    bf16 autocast as the recipe sets it; no set-up, validation, success curve or probes),
+    trained by the table's own `fit_from_config`, with the given torch threads.
 
 Usage: .venv/bin/python benchmarks/bench_epoch.py [--model active_layered] [--threads 1]
 """
@@ -20,11 +21,10 @@ from pathlib import Path
 
 import dava_baselines  # noqa: F401  (registers the baselines)
 import dava_core.models.family  # noqa: F401  (registers the four variants)
+import lightning as L
 import torch
-from dava_core.data.datamodule import DemoDataModule
-from dava_core.experiments.config import module_kwargs
+from dava_core.experiments.pipeline import fit_from_config
 from dava_core.experiments.tune.trial_config import compose
-from dava_core.training.train import fit_model
 
 SETTINGS: dict[str, list[str]] = {
     "quick recipe": [],
@@ -32,34 +32,19 @@ SETTINGS: dict[str, list[str]] = {
     "  picking x2 instead of x3": ["data.motion_repeat.picking=2"],
     "  without image hold": ["data.augment.image_hold=0"],
 }
+# One epoch of training only: no validation epoch, success curve or probes.
+ONE_EPOCH = ["trainer.max_epochs=1", "trainer.val_every_n_epochs=2",
+             "eval.curve_every_n_epochs=0", "eval.attention_probe_every_n_epochs=0"]
 
 
-def data_kwargs(cfg) -> dict:
-    return dict(batch_size=int(cfg.data.batch_size), augment=dict(cfg.data.augment),
-                bucket_by_length=bool(cfg.data.bucket_by_length),
-                motion_repeat={str(k): int(v) for k, v in dict(cfg.data.motion_repeat).items()})
+class EpochTimer(L.Callback):
+    """Wall-clock seconds of the training epoch itself (not set-up or the sanity check)."""
 
+    def on_train_epoch_start(self, trainer, module) -> None:
+        self.start = time.perf_counter()
 
-def steps_per_epoch(cfg) -> tuple[int, int]:
-    """(batches, sum of B x T over the batches) of one training epoch."""
-    dm = DemoDataModule(cfg.data.path, **data_kwargs(cfg))
-    dm.setup("fit")
-    batches = [b["mask"].shape for b in dm.train_dataloader()]
-    return len(batches), sum(b * t for b, t in batches)
-
-
-def epoch_seconds(cfg, out: Path) -> float:
-    model, loss = module_kwargs(cfg.model)
-    t = cfg.trainer
-    start = time.perf_counter()
-    fit_model(cfg.model.name, cfg.data.path, out, 1, int(cfg.seed), model=model, loss=loss,
-              lr=float(t.lr), lr_schedule=str(t.lr_schedule), lr_min_ratio=float(t.lr_min_ratio),
-              gradient_clip_val=t.gradient_clip_val, val_every_n_epochs=2,
-              accelerator="cpu", progress_bar=False,
-              trainer_kwargs={"precision": str(t.precision), "limit_val_batches": 0,
-                              "enable_checkpointing": True},
-              **data_kwargs(cfg))
-    return time.perf_counter() - start
+    def on_train_epoch_end(self, trainer, module) -> None:
+        self.seconds = time.perf_counter() - self.start
 
 
 def main() -> None:
@@ -73,12 +58,16 @@ def main() -> None:
     print(f"{'setting':28s} {'batches':>7s} {'B x T':>7s} {'s/epoch':>8s}")
     for name, overrides in SETTINGS.items():
         with tempfile.TemporaryDirectory() as tmp:
-            cfg = compose(["experiment=quick", f"model={args.model}", *overrides], Path(tmp))
+            cfg = compose(["experiment=quick", f"model={args.model}", *ONE_EPOCH, *overrides],
+                          Path(tmp))
             if not Path(cfg.data.path).exists():
                 sys.exit(f"bench_epoch: no dataset at {cfg.data.path}; run `make collect` first")
-            batches, steps = steps_per_epoch(cfg)
-            seconds = epoch_seconds(cfg, Path(tmp))
-        print(f"{name:28s} {batches:7d} {steps:7d} {seconds:8.1f}")
+            timer = EpochTimer()
+            _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[timer])
+            # the shapes the epoch trained on: the same collate, tail hold included
+            shapes = [b["mask"].shape for b in trainer.datamodule.train_dataloader()]
+        steps = sum(b * t for b, t in shapes)
+        print(f"{name:28s} {len(shapes):7d} {steps:7d} {timer.seconds:8.1f}")
 
 
 if __name__ == "__main__":
