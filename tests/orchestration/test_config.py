@@ -181,6 +181,7 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     # the augment amounts are AugmentConfig's own checks, named as the Hydra keys
     ("data.augment.joint_noise=-0.1", "data.augment.joint_noise must be >= 0 (0 = off), got -0.1"),
     ("data.augment.joint_dropout=1.5", "data.augment.joint_dropout is a probability in [0, 1]"),
+    # the default preset (quick) holds images with p 0.5, so 0 steps is the contradiction
     ("data.augment.image_hold_steps=0", "data.augment.image_hold=0.5 needs image_hold_steps >= 1"),
     ("data.augment.image_hold_at=middle",
      "data.augment.image_hold_at must be one of start, stages"),
