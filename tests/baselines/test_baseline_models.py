@@ -153,3 +153,25 @@ def test_each_baseline_has_at_least_the_proposed_models_parameters() -> None:
     assert count("vanilla_fcn") >= proposed
     assert count("fcn_attention") >= proposed
     assert VanillaFCNConfig().rnn_units == 50  # documented defaults
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_training_conv_layout_changes_no_value(name: str) -> None:
+    """The baselines' conv stacks train channels_last too (dava_baselines.conv); under bf16
+    autocast the training outputs and gradients equal the evaluation layout's bit for bit."""
+    torch.manual_seed(0)
+    module = build_module(name, joint_dim=J, model={}, image_size=[64, 64])
+    g = torch.Generator().manual_seed(3)
+    images, joints = torch.rand(B, 4, 3, 64, 64, generator=g), torch.rand(B, 4, J, generator=g)
+    results = []
+    for training in (True, False):
+        module.train(training)
+        module.zero_grad()
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = module(images, joints)
+        (out["joint"].float().square().mean() + out["image_pred"].float().mean()).backward()
+        results.append((out["joint"].detach(), out["image_pred"].detach(),
+                        [p.grad.clone() for p in module.parameters() if p.grad is not None]))
+    (j_t, i_t, g_t), (j_e, i_e, g_e) = results
+    assert torch.equal(j_t, j_e) and torch.equal(i_t, i_e)
+    assert len(g_t) == len(g_e) > 0 and all(map(torch.equal, g_t, g_e))

@@ -8,6 +8,7 @@ import pytest
 import torch
 from dava_core.data.datamodule import (
     AugmentConfig,
+    Collate,
     DemoDataModule,
     LengthBucketSampler,
     augment_batch,
@@ -147,6 +148,29 @@ def test_joint_hold_steps_holds_only_a_prefix(make_dataset) -> None:
             torch.testing.assert_close(out["joint_in"][i, span:], batch["joint"][i, span:])
             spans.add(span)
     assert len(spans) > 1  # the prefix length is drawn, not fixed
+
+
+def test_collate_augments_bytes_as_the_float_batch_would(make_dataset) -> None:
+    """Collate moves frames (tail and image hold) as uint8 and jitters in place: the batch is
+    bit for bit ``augment_batch`` of the clean float batch with the same random draws, and
+    ``augment_batch`` leaves the batch it is given untouched."""
+    dm = DemoDataModule(make_dataset(lengths=(12, 12, 10)), batch_size=3, shuffle=False)
+    dm.setup()
+    items = [dm.train_set[i] for i in range(3)]
+    cfg = AugmentConfig(brightness=0.05, contrast=0.1, image_noise=0.01, joint_noise=0.01,
+                        joint_dropout=0.5, image_hold=0.5, image_hold_steps=4,
+                        image_hold_at="stages", tail_hold_steps=3)
+    clean = Collate(None)(items)
+    before = {k: v.clone() for k, v in clean.items()}
+    torch.manual_seed(7)
+    reference = augment_batch(clean, cfg)  # float frames in
+    torch.manual_seed(7)
+    collated = Collate(cfg)(items)  # uint8 frames in
+    assert clean["image"].dtype == collated["image"].dtype == torch.float32
+    assert reference.keys() == collated.keys()
+    assert all(torch.equal(reference[k], collated[k]) for k in reference)
+    assert all(torch.equal(before[k], clean[k]) for k in before)
+    assert collated["image"].shape[1] == 12 + 3
 
 
 def test_image_hold_holds_the_first_frame_over_a_prefix(make_dataset) -> None:

@@ -262,3 +262,29 @@ def test_config_rejects_unknown_keys_and_values() -> None:
         ModelConfig(query="sideways")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="unknown loss config key"):
         LossConfig.from_dict({"alpha": 1})
+
+
+def _outputs_and_grads(model: torch.nn.Module, images: torch.Tensor, joints: torch.Tensor,
+                       training: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """The model's joint output and parameter gradients under bf16 autocast (the recipe's)."""
+    model.train(training)
+    model.zero_grad()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model(images, joints)["joint"]
+    out.float().square().mean().backward()
+    return out.detach(), [p.grad.clone() for p in model.parameters() if p.grad is not None]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_training_conv_layout_changes_no_value(name: str) -> None:
+    """Training runs the FCNs channels_last (dava_core.models.encoder.conv_layout: faster on
+    CPU); under bf16 autocast outputs and gradients are bit for bit those of the layout that
+    evaluation keeps, so the speed-up leaves every trained weight as it was."""
+    model = make(name)
+    g = torch.Generator().manual_seed(3)
+    images, joints = torch.rand(B, 4, 3, 64, 64, generator=g), torch.rand(B, 4, J, generator=g)
+    out_train, grads_train = _outputs_and_grads(model, images, joints, training=True)
+    out_eval, grads_eval = _outputs_and_grads(model, images, joints, training=False)
+    assert torch.equal(out_train, out_eval)
+    assert len(grads_train) == len(grads_eval) > 0
+    assert all(torch.equal(a, b) for a, b in zip(grads_train, grads_eval, strict=True))

@@ -156,8 +156,9 @@ class Collate:
     def __call__(self, items: list[dict[str, Tensor]]) -> dict[str, Tensor]:
         lengths = torch.tensor([it["joint"].shape[0] for it in items], dtype=torch.int64)
         t = int(lengths.max())
-        image = torch.stack([_pad_to(it["image"], t) for it in items])
-        image = Normalizer.normalize_image(image)  # (B, T, 3, H, W)
+        # uint8 (B, T, 3, H, W) until the augmentation's frame moves (tail and image hold) are
+        # done: they only copy frames, and copying bytes costs a quarter of copying floats.
+        image = torch.stack([_pad_to(it["image"], t) for it in items]).movedim(-1, -3)
         joint = torch.stack([_pad_to(it["joint"], t) for it in items])
         target = torch.stack([_pad_to(it["target"], t) for it in items])
         neutral = torch.stack([_pad_to(it["neutral"], t) for it in items])
@@ -165,14 +166,21 @@ class Collate:
         batch = {"image": image, "joint": joint, "joint_in": joint, "target": target,
                  "mask": mask, "neutral": neutral & mask, "length": lengths}
         if self.augment is not None:
-            batch = augment_batch(batch, self.augment)
-        return batch
+            return augment_batch(batch, self.augment)
+        return dict(batch, image=_to_unit(image))
+
+
+def _to_unit(image: Tensor) -> Tensor:
+    """uint8 frames -> float32 in [0, 1] (float frames are returned as they are)."""
+    return image.to(torch.float32) / 255.0 if image.dtype == torch.uint8 else image
 
 
 def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
                   generator: torch.Generator | None = None) -> dict[str, Tensor]:
-    """Image hold, colour jitter + noise on ``image``; joint hold and noise on ``joint_in``;
-    ``joint`` and ``target`` are untouched."""
+    """Tail hold on every time-major key; image hold, colour jitter + noise on ``image``; joint
+    hold and noise on ``joint_in``; ``joint`` and ``target`` are untouched. ``image`` (B, T, 3,
+    H, W) is uint8 (0..255) or float in [0, 1]; the result's is float32 in [0, 1]. The input
+    batch is not modified."""
     if cfg.tail_hold_steps > 0:
         batch = extend_at_rest(batch, cfg.tail_hold_steps)
     image = batch["image"]
@@ -180,15 +188,20 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     shape = (b, 1, 1, 1, 1)
     if cfg.image_hold > 0:
         image = hold_images(image, batch["neutral"], batch["mask"], cfg, generator)
+    # The jitter below works in place (one 32 MB buffer per batch instead of one per operation:
+    # the allocations were most of the collate's time) on a tensor this function owns.
+    image = _to_unit(image)
+    if image is batch["image"]:  # float frames not moved: the caller's tensor, work on a copy
+        image = image.clone()
     if cfg.contrast > 0:
         mean = image.mean(dim=(1, 2, 3, 4), keepdim=True)
         factor = 1 + (torch.rand(shape, generator=generator) * 2 - 1) * cfg.contrast
-        image = (image - mean) * factor + mean
+        image.sub_(mean).mul_(factor).add_(mean)
     if cfg.brightness > 0:
-        image = image + (torch.rand(shape, generator=generator) * 2 - 1) * cfg.brightness
+        image.add_((torch.rand(shape, generator=generator) * 2 - 1) * cfg.brightness)
     if cfg.image_noise > 0:
-        image = image + torch.randn(image.shape, generator=generator) * cfg.image_noise
-    out = dict(batch, image=image.clamp(0.0, 1.0))
+        image.add_(torch.randn(image.shape, generator=generator).mul_(cfg.image_noise))
+    out = dict(batch, image=image.clamp_(0.0, 1.0))
     joint_in = batch["joint"]
     if cfg.joint_dropout > 0:
         drop = torch.rand(b, generator=generator) < cfg.joint_dropout  # (B,)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from torch import Tensor, nn
 
 # "zeros" lets the FCN detect the image border, so a head can lock onto a fixed corner
@@ -44,4 +45,17 @@ class FCN(nn.Module):
         self.out_channels = out_channels
 
     def forward(self, image: Tensor) -> Tensor:
-        return self.net(image)
+        return self.net(conv_layout(image, self.training)).contiguous()
+
+
+def conv_layout(x: Tensor, training: bool) -> Tensor:
+    """``x`` (B, C, H, W) in the memory layout the convolutions should run in (their output is
+    made contiguous again: what reads it then sees the layout it always did).
+
+    Training: channels_last. oneDNN's convolutions work in it and copy any other layout in and
+    out at every layer; under bf16 autocast the values are bit for bit the same and a
+    forward + backward of the FCN is ~40% faster (benchmarks/bench_epoch.py). Evaluation (fp32,
+    a frame at a time): as given, since in fp32 the two layouts differ in the last bit and the
+    closed loop would no longer replay earlier evaluations exactly.
+    """
+    return x.contiguous(memory_format=torch.channels_last) if training else x

@@ -204,11 +204,14 @@ class VisuomotorAttentionModel(nn.Module):
         jproj = bank.project_joint(joints, fused)  # teacher-forced joints: all steps at once
         state = self.init_state(b)
         hs, cs = [], []
+        # Per-step views by unbind, not k[:, i]: the backward of T selects writes T full-size
+        # zero gradients and adds them up (a third of a training step, measured); unbind's
+        # backward stacks the T slices once. The same values either way.
+        jsteps = list(zip(*(p.unbind(1) for p in jproj), strict=True))  # T tuples, one per block
         if self.query.depends_on_state:
             fl, cl, hl, ql = [], [], [], []
-            for i in range(t):
-                q, att, state = self._attend_and_update(k[:, i], v[:, i],
-                                                        [p[:, i] for p in jproj], state, fused, hw)
+            for k_t, v_t, j_t in zip(k.unbind(1), v.unbind(1), jsteps, strict=True):
+                q, att, state = self._attend_and_update(k_t, v_t, list(j_t), state, fused, hw)
                 fl.append(att.feat), cl.append(att.coord), hl.append(att.heatmap), ql.append(q)
                 hs.append(state[0]), cs.append(state[1])
             feats, coords = torch.stack(fl, 1), torch.stack(cl, 1)
@@ -219,8 +222,8 @@ class VisuomotorAttentionModel(nn.Module):
             att = self.attention(k, v, queries, hw)
             feats, coords, heats = att.feat, att.coord, att.heatmap
             ff, cf = feats.flatten(2), coords.flatten(2)
-            for i in range(t):
-                state = bank.step(ff[:, i], cf[:, i], [p[:, i] for p in jproj], state, fused)
+            for f_t, c_t, j_t in zip(ff.unbind(1), cf.unbind(1), jsteps, strict=True):
+                state = bank.step(f_t, c_t, list(j_t), state, fused)
                 hs.append(state[0]), cs.append(state[1])
         h_all, c_all = torch.stack(hs, 1), torch.stack(cs, 1)
         # The readout does not feed back, so it runs once over all steps.
