@@ -81,6 +81,14 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
         assert paper.value_activation is None  # the model's default: linear, as printed
     if model == "fcn_attention":  # a baseline keeps its own losses in every preset
         assert cfg.model.alpha_coord == 0.1
+    # a recipe file may set data keys for its model: FCN Attention trains without the image
+    # hold (recipe/quick/fcn_attention.yaml), in quick and in cpu; every other model keeps it
+    for preset in ("quick", "cpu"):
+        hold = _compose("config", [f"model={model}", f"experiment={preset}"], tmp_path
+                        ).data.augment.image_hold
+        assert hold == (0.0 if model == "fcn_attention" else 0.5), (preset, hold)
+    override = _compose("config", [f"model={model}", "data.augment.image_hold=0.25"], tmp_path)
+    assert override.data.augment.image_hold == 0.25  # the command line still wins
 
 
 @pytest.mark.parametrize("sweep", ["table1", "table1_slurm"])

@@ -12,8 +12,9 @@ defaults:
   - paths: default
   - _self_
   - experiment: quick
-  # per-model settings of a preset (recipe/<preset>/<model>.yaml merged into model.*), if any
-  - optional recipe@model: ${experiment}/${model}
+  # per-model settings of a preset (recipe/<preset>/<model>.yaml: model.* and, where one model
+  # needs it, data.*), if any; after the preset, so they override it
+  - optional recipe@_global_: ${experiment}/${model}
 
 seed: 0
 preset: ???          # set by the experiment preset (smoke | quick | paper)

@@ -6,7 +6,8 @@
 # clipping at 1, bf16 autocast (this CPU has AMX-bf16), batches of equal-length episodes, image
 # augmentation, input-joint noise 0.01, joint dropout 0.7 (a sequence's input joints held at its
 # first frame: the motion must be read from the image), image hold 0.5 over 1..10 steps (a
-# sequence's input images held at its first frame: the start must be chosen from it), tail
+# sequence's input images held at its first frame: the start must be chosen from it; not for
+# FCN Attention, recipe/quick/fcn_attention.yaml), tail
 # hold 12 (every training sequence continued 12 steps at its final rest: the closed loop runs
 # past the demonstration's end), and for the attention family the
 # queries at a fixed norm, tanh feature values and no bi-directional attention terms
