@@ -1,6 +1,6 @@
 """What the convolutions' memory layout costs in training. Prints figures; asserts nothing.
 
-Training runs every FCN channels_last (``dava_core.models.encoder.conv_layout``); evaluation
+Training runs every FCN channels_last (``dava_core.models.encoder.in_conv_layout``); evaluation
 keeps the layout it is given. Per conv stack (the attention family's FCN1, FCN Attention's key
 FCN and its decoder, Vanilla FCN's encoder), forward + backward over 360 frames (one 5 x 72-step
 batch of the quick recipe) under bf16 autocast, as the recipe trains: milliseconds, median of 5,

@@ -277,7 +277,7 @@ def _outputs_and_grads(model: torch.nn.Module, images: torch.Tensor, joints: tor
 
 @pytest.mark.parametrize("name", NAMES)
 def test_training_conv_layout_changes_no_value(name: str) -> None:
-    """Training runs the FCNs channels_last (dava_core.models.encoder.conv_layout: faster on
+    """Training runs the FCNs channels_last (dava_core.models.encoder.in_conv_layout: faster on
     CPU); under bf16 autocast outputs and gradients are bit for bit those of the layout that
     evaluation keeps, so the speed-up leaves every trained weight as it was."""
     model = make(name)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from dava_core.models.encoder import conv_layout
+from dava_core.models.encoder import in_conv_layout
 from torch import Tensor, nn
 
 LEAKY_SLOPE = 0.3
@@ -61,7 +61,7 @@ class ConvEncoder(nn.Module):
         self.out_channels = int(filters[-1])
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.net(conv_layout(x, self.training)).contiguous()
+        return in_conv_layout(self.net, x, self.training)
 
 
 class ConvDecoder(nn.Module):
@@ -82,4 +82,4 @@ class ConvDecoder(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.net(conv_layout(x, self.training)).contiguous()
+        return in_conv_layout(self.net, x, self.training)

@@ -45,17 +45,19 @@ class FCN(nn.Module):
         self.out_channels = out_channels
 
     def forward(self, image: Tensor) -> Tensor:
-        return self.net(conv_layout(image, self.training)).contiguous()
+        return in_conv_layout(self.net, image, self.training)
 
 
-def conv_layout(x: Tensor, training: bool) -> Tensor:
-    """``x`` (B, C, H, W) in the memory layout the convolutions should run in (their output is
-    made contiguous again: what reads it then sees the layout it always did).
+def in_conv_layout(net: nn.Module, x: Tensor, training: bool) -> Tensor:
+    """``net(x)`` for ``x`` (B, C, H, W), in the memory layout the convolutions should run in.
 
-    Training: channels_last. oneDNN's convolutions work in it and copy any other layout in and
-    out at every layer; under bf16 autocast the values are bit for bit the same and a
-    forward + backward of the FCN is ~40% faster (benchmarks/bench_epoch.py). Evaluation (fp32,
-    a frame at a time): as given, since in fp32 the two layouts differ in the last bit and the
-    closed loop would no longer replay earlier evaluations exactly.
+    Training: ``x`` made channels_last and the result contiguous again (what reads it then sees
+    the layout it always did). oneDNN's convolutions work in channels_last and copy any other
+    layout in and out at every layer; under bf16 autocast the values are bit for bit the same
+    and a forward + backward of an FCN is ~40% faster (benchmarks/bench_conv_layout.py).
+    Evaluation (fp32, a frame at a time): untouched, since in fp32 a change of layout changes
+    the last bit and the closed loop would no longer replay earlier evaluations exactly.
     """
-    return x.contiguous(memory_format=torch.channels_last) if training else x
+    if not training:
+        return net(x)
+    return net(x.contiguous(memory_format=torch.channels_last)).contiguous()
