@@ -1,5 +1,5 @@
 # @package _global_
-# `make table` on a 2-core CPU: all six models + the expert, one seed, in about 100 minutes.
+# `make table` on a 2-core CPU: all six models + the expert, one seed, in about 61 minutes.
 # The recipe (docs/models.md, "Training recipe"; every lever measured there): command labels,
 # the quick dataset (`make collect`: 24 demonstrations per motion, 3 cm position jitter), the
 # picking episodes taken three times per epoch, Adam lr 3e-3 annealed by a cosine to 3e-5, gradient
