@@ -172,7 +172,7 @@ class Collate:
 
 def _to_unit(image: Tensor) -> Tensor:
     """uint8 frames -> float32 in [0, 1] (float frames are returned as they are)."""
-    return image.to(torch.float32) / 255.0 if image.dtype == torch.uint8 else image
+    return Normalizer.image_to_unit(image) if image.dtype == torch.uint8 else image
 
 
 def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
@@ -181,6 +181,7 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     hold and noise on ``joint_in``; ``joint`` and ``target`` are untouched. ``image`` (B, T, 3,
     H, W) is uint8 (0..255) or float in [0, 1]; the result's is float32 in [0, 1]. The input
     batch is not modified."""
+    given = batch["image"]
     if cfg.tail_hold_steps > 0:
         batch = extend_at_rest(batch, cfg.tail_hold_steps)
     image = batch["image"]
@@ -191,7 +192,7 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     # The jitter below works in place (one 32 MB buffer per batch instead of one per operation:
     # the allocations were most of the collate's time) on a tensor this function owns.
     image = _to_unit(image)
-    if image is batch["image"]:  # float frames not moved: the caller's tensor, work on a copy
+    if image is given:  # float frames neither moved nor converted: the caller's, work on a copy
         image = image.clone()
     if cfg.contrast > 0:
         mean = image.mean(dim=(1, 2, 3, 4), keepdim=True)

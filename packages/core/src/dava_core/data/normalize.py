@@ -115,7 +115,13 @@ class Normalizer(nn.Module):
     @staticmethod
     def normalize_image(image: Tensor) -> Tensor:
         """uint8 ``(..., H, W, 3)`` -> float32 ``(..., 3, H, W)`` in [0, 1]."""
-        return image.movedim(-1, -3).to(torch.float32) / 255.0
+        return Normalizer.image_to_unit(image.movedim(-1, -3))
+
+    @staticmethod
+    def image_to_unit(image: Tensor) -> Tensor:
+        """uint8 pixels -> float32 in [0, 1], layout unchanged: the one scaling of the frames,
+        for the policies and for training's collate alike."""
+        return image.to(torch.float32) / 255.0
 
     def extra_repr(self) -> str:
         return f"joint_dim={self.joint_dim}, joint_range=({self.lo}, {self.hi})"
