@@ -348,3 +348,34 @@ def test_bad_configs_exit_non_zero_with_their_message(tmp_path: Path) -> None:
         client = tr.connect(f"sqlite:///{db}")
         assert all(not client.search_runs([e.experiment_id])
                    for e in client.search_experiments())
+
+
+@pytest.mark.slow
+def test_output_folder_of_a_live_run_is_refused(tmp_path: Path) -> None:
+    """Two runs given one folder (as two launched in the same second are): the second exits
+    with one error naming the folder, before it records a run or writes its files there."""
+    _collect_smoke(tmp_path)
+    out = tmp_path / "one-folder"
+    hold = ("import sys, time; from pathlib import Path; "
+            "from dava_core.experiments.output_dir import claim_output_dir; "
+            "claim_output_dir(Path(sys.argv[1])); print('claimed', flush=True); time.sleep(120)")
+    holder = subprocess.Popen([sys.executable, "-c", hold, str(out)], stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "claimed"
+        proc = _train(["experiment=smoke", f"hydra.run.dir={out}"], tmp_path, timeout=180)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert proc.stderr.count("dava-train: error:") == 1 and "Traceback" not in proc.stderr
+    assert f"output folder {out} is in use by another dava-train" in proc.stderr
+    # Hydra writes its own .hydra/ and log first; nothing of the run itself is written
+    assert not {"resolved_config.yaml", "cell.txt", "checkpoints", "eval"} & {
+        p.name for p in out.iterdir()}
+    assert (out / "owner.txt").is_file()
+    db = tmp_path / "mlruns" / "mlflow.db"
+    if db.exists():
+        client = tr.connect(f"sqlite:///{db}")
+        assert all(not client.search_runs([e.experiment_id])
+                   for e in client.search_experiments())

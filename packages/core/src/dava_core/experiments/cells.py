@@ -74,7 +74,8 @@ def owner_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{_STARTED:.0f}"
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this pid exists on this host."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -99,7 +100,7 @@ def owner_alive(tags: Mapping[str, str], now: float | None = None) -> bool:
         return False
     if age > STALE_AFTER_S:
         return False
-    return _pid_alive(int(pid)) if host == socket.gethostname() else True
+    return pid_alive(int(pid)) if host == socket.gethostname() else True
 
 
 def claim(client: MlflowClient, run_id: str) -> None:

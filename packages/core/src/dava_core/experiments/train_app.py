@@ -41,6 +41,7 @@ from omegaconf import DictConfig, OmegaConf
 from dava_core.experiments import cells
 from dava_core.experiments import config as dc
 from dava_core.experiments import tracking as tr
+from dava_core.experiments.output_dir import OutputDirBusy, claim_output_dir
 from dava_core.experiments.pipeline import evaluate_from_config, fit_from_config, policy_from_config
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, as in the Makefile
@@ -115,7 +116,13 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
 
         torch.set_num_threads(int(cfg.torch_threads))
     out = Path(cfg.paths.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        claim_output_dir(out)  # before anything is recorded: one process per folder
+    except OutputDirBusy as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        if _multirun():
+            raise
+        raise SystemExit(2) from None
     resolved = out / "resolved_config.yaml"
     resolved.write_text(OmegaConf.to_yaml(cfg, resolve=True))
     name, seed = str(cfg.model.name), int(cfg.seed)
