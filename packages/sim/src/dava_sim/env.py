@@ -152,6 +152,12 @@ class ToolUseEnv:
             self.event_log.append({"step": e.step, "applied": True})
 
     # ------------------------------------------------------------------ state access
+    @property
+    def command(self) -> np.ndarray:
+        """The joint target (8,) of the last control step (the neutral pose after a reset),
+        clipped to the servo ranges: 7 arm angles [rad] + the commanded finger separation [m]."""
+        return self._target.copy()
+
     def joint(self) -> np.ndarray:
         """Observed joints (8,) float32: 7 arm angles [rad] + finger separation [m]."""
         q = self.data.qpos

@@ -14,7 +14,10 @@ import numpy as np
 import pandas as pd
 from dava_sim.layouts import MOTIONS
 
+from dava_core.evaluation.rollout_outcome import GripperClose
+
 FAILURE_PREFIX = "failure"
+CLOSE_FIELDS = ("step", "object_xy_cm", "object_dz_cm", "tool_xy_cm")  # GripperClose's
 
 
 @dataclass
@@ -22,7 +25,8 @@ class TrialRecord:
     """One trial. ``trial``: index within its motion's evaluation; ``layout_index``: index into
     the layouts given; ``steps``: control steps run; ``first_success_step``: first frame at which
     the success condition held (None: never); ``object_pos`` (3,) [m] and ``object_quat``
-    (4,) (w,x,y,z) at the end; ``failure_reason``: see
+    (4,) (w,x,y,z) at the end; ``failure_reason``, ``first_close`` and ``pick_close`` (where
+    the gripper closed first, and first in the pick): see
     :mod:`dava_core.evaluation.rollout_outcome`."""
 
     motion: str
@@ -43,6 +47,8 @@ class TrialRecord:
     events: list[dict[str, Any]] = field(default_factory=list)
     mujoco_warnings: dict[str, int] = field(default_factory=dict)
     video: str | None = None
+    first_close: GripperClose | None = None
+    pick_close: GripperClose | None = None
 
     def row(self) -> dict[str, Any]:
         """Flat CSV row: object pose split into columns, layout/events/warnings as JSON."""
@@ -64,7 +70,18 @@ class TrialRecord:
             "events": json.dumps(self.events),
             "mujoco_warnings": json.dumps(self.mujoco_warnings, sort_keys=True),
             "video": self.video,
+            **_close_columns("first_close", self.first_close),
+            **_close_columns("pick_close", self.pick_close),
         }
+
+
+def _close_columns(prefix: str, close: GripperClose | None) -> dict[str, Any]:
+    """``<prefix>_step``, ``_object_xy_cm``, ``_object_dz_cm``, ``_tool_xy_cm`` (None: no
+    close); distances rounded to 0.1 mm."""
+    if close is None:
+        return {f"{prefix}_{k}": None for k in CLOSE_FIELDS}
+    return {f"{prefix}_step": close.step,
+            **{f"{prefix}_{k}": round(getattr(close, k), 2) for k in CLOSE_FIELDS[1:]}}
 
 
 CSV_COLUMNS: tuple[str, ...] = (
@@ -72,6 +89,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "failure_reason", "object_x", "object_y", "object_z", "object_qw", "object_qx", "object_qy",
     "object_qz", "object_grasped_ever", "object_picked_ever", "tool_grasped_ever",
     "tool_held_at_end", "reached_close_ever", "layout", "events", "mujoco_warnings", "video",
+    *(f"{p}_{k}" for p in ("first_close", "pick_close") for k in CLOSE_FIELDS),
 )
 
 

@@ -307,6 +307,7 @@ def _record(motion: str, i: int, layout: Layout, horizon: int, o: Any, env: Tool
         tool_grasped_ever=o.tool_grasped_ever, tool_held_at_end=o.tool_held_at_end,
         reached_close_ever=o.reached_close_ever, events=list(env.event_log),
         mujoco_warnings=env.warnings(), video=video,
+        first_close=o.first_close, pick_close=o.pick_close,
     )
 
 

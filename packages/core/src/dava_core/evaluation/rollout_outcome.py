@@ -18,6 +18,13 @@ derives from them the first detectable reason of a failure:
 ``started_in_close``            consecutive: the object already started in the close range
 ``other``                       failed, none of the above explains it
 ==============================  ==============================================================
+
+Where the gripper closed: a :class:`GripperClose` for the first step whose command closes the
+gripper (``first_close``) and for the first one of the pick (``pick_close``: picking's first,
+consecutive's first after the drag succeeded), with the gripper tip's horizontal distance from
+the bottle's axis and from the tool handle at the frame the policy chose to close on. A
+``never_grasped`` pick that closed 2 cm off the bottle missed by a little; one that closed 30
+cm off, at the tool handle, ran the wrong motion.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from dava_sim.env import ToolUseEnv
+from dava_sim.scene import GRIPPER_MAX_OPENING
 from dava_sim.success import SuccessTracker, dragged, picked
 
 TOOL_NEVER_GRASPED = "tool_never_grasped"
@@ -41,6 +49,28 @@ FAILURE_REASONS: tuple[str, ...] = (TOOL_NEVER_GRASPED, OBJECT_NOT_REACHED_CLOSE
                                     OBJECT_LEFT_CLOSE, TOOL_NOT_RELEASED, NEVER_GRASPED,
                                     NOT_LIFTED, DROPPED, STARTED_IN_CLOSE, OTHER)
 BOTH_FINGERS = frozenset({"l", "r"})
+CLOSED_BELOW = GRIPPER_MAX_OPENING / 2  # a commanded finger separation under this closes [m]
+
+
+@dataclass(frozen=True)
+class GripperClose:
+    """A control step whose command closed the gripper (the opening crossed below
+    :data:`CLOSED_BELOW`), and where the gripper tip was on the frame that step acted on:
+    horizontal distance [cm] to the bottle's axis and to the tool handle (NaN without a tool),
+    and its height above the bottle's centre [cm]."""
+
+    step: int
+    object_xy_cm: float
+    object_dz_cm: float
+    tool_xy_cm: float
+
+
+def _close_at(step: int, where: dict[str, np.ndarray]) -> GripperClose:
+    tip, obj, handle = where["gripper_tip"], where["object"], where["tool_handle"]
+    return GripperClose(step=step,
+                        object_xy_cm=float(np.linalg.norm(tip[:2] - obj[:2]) * 100),
+                        object_dz_cm=float((tip[2] - obj[2]) * 100),
+                        tool_xy_cm=float(np.linalg.norm(tip[:2] - handle[:2]) * 100))
 
 
 @dataclass
@@ -63,6 +93,8 @@ class Outcome:
     tool_grasped_ever: bool
     tool_held_at_end: bool
     reached_close_ever: bool
+    first_close: GripperClose | None = None
+    pick_close: GripperClose | None = None
 
 
 def tool_finger_contacts(env: ToolUseEnv, tool_index: int = 0) -> set[str]:
@@ -93,13 +125,30 @@ class OutcomeMonitor:
         self.object_picked_ever = False
         self.tool_grasped_ever = False
         self.reached_close_ever = False
+        self.first_close: GripperClose | None = None
+        self.pick_close: GripperClose | None = None
+        self._was_closed = False  # the command of the previous step had the gripper closed
+        self._where: dict[str, np.ndarray] | None = None  # positions on the previous frame
 
     def _pick_stage(self) -> bool:
         return self.motion == "picking" or (self.motion == "consecutive"
                                             and self.tracker.was_dragged)
 
+    def _watch_gripper(self, env: ToolUseEnv) -> None:
+        """The command now applied was chosen on the previous frame: a close is placed there."""
+        closed = bool(env.command[7] < CLOSED_BELOW)
+        if closed and not self._was_closed and self._where is not None:
+            close = _close_at(self.frame - 1, self._where)
+            if self.first_close is None:
+                self.first_close = close
+            if self.pick_close is None and self._pick_stage():
+                self.pick_close = close
+        self._was_closed = closed
+        self._where = env.privileged()
+
     def update(self, env: ToolUseEnv) -> None:
         """Observe the current frame (before the policy acts on it)."""
+        self._watch_gripper(env)
         self.tracker.update(env)
         is_dragged = dragged(env)
         is_picked = picked(env)
@@ -142,6 +191,8 @@ class OutcomeMonitor:
             tool_grasped_ever=self.tool_grasped_ever,
             tool_held_at_end=bool(tool_held),
             reached_close_ever=self.reached_close_ever,
+            first_close=self.first_close,
+            pick_close=self.pick_close,
         )
 
     def _reason(self, env: ToolUseEnv, tool_held: bool) -> str:
