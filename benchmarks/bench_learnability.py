@@ -8,6 +8,7 @@ Per model: position error (image units; predicting the mean ~0.2), distance of t
 attention head to the blob, mean distance between heads (0 = identical heads), seconds.
 
 Usage: .venv/bin/python benchmarks/bench_learnability.py [--steps 200] [--blob 4] [--threads 1]
+       [--size 64] [--models active_layered,fcn_attention]   (128x128 frames: --size 128 --blob 8)
 """
 
 from __future__ import annotations
@@ -51,17 +52,26 @@ CASES: list[tuple[str, str, dict[str, Any] | None, dict[str, Any] | None]] = [
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--blob", type=int, default=4, help="blob side in pixels (64x64 frames)")
+    p.add_argument("--blob", type=int, default=4, help="blob side in pixels")
+    p.add_argument("--size", type=int, default=64, help="frame side in pixels")
+    p.add_argument("--models", default="", help="comma-separated model names (default: all)")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args()
+    only = {m for m in a.models.split(",") if m}
+    unknown = only - {name for name, *_ in CASES}
+    if unknown:
+        p.error(f"unknown model(s) {sorted(unknown)}; known: "
+                f"{', '.join(sorted({name for name, *_ in CASES}))}")
     torch.set_num_threads(a.threads)
     print(f"blob check: {a.steps} Adam steps (lr 3e-3), batch 8 x T 8, "
-          f"{a.blob}x{a.blob}-pixel blob")
+          f"{a.blob}x{a.blob}-pixel blob on {a.size}x{a.size} frames")
     print(f"{'model':<18} {'settings':<34} {'pos_err':>8} {'head_dist':>9} {'spread':>7} "
           f"{'s':>6}")
     for name, label, model, loss in CASES:
+        if only and name not in only:
+            continue
         t0 = time.perf_counter()
-        r = blob_check(name, steps=a.steps, blob=a.blob, model=model, loss=loss)
+        r = blob_check(name, steps=a.steps, blob=a.blob, model=model, loss=loss, size=a.size)
         hd = f"{r.head_dist:.3f}" if r.head_dist is not None else "-"
         sp = f"{r.heads_spread:.3f}" if r.heads_spread is not None else "-"
         print(f"{name:<18} {label:<34} {r.pos_err:8.3f} {hd:>9} {sp:>7} "

@@ -62,12 +62,12 @@ def blob_batch(gen: torch.Generator, batch: int = 16, t: int = 8, size: int = 64
 
 
 def _evaluate(module: Any, gen: torch.Generator, blob: int, batch: int, t: int,
-              batches: int = 2) -> tuple[float, float | None, float | None]:
+              batches: int = 2, size: int = 64) -> tuple[float, float | None, float | None]:
     errs, dists, spreads = [], [], []
     module.eval()
     with torch.no_grad():
         for _ in range(batches):
-            b = blob_batch(gen, batch=batch, t=t, blob=blob)
+            b = blob_batch(gen, batch=batch, t=t, size=size, blob=blob)
             out = module.model(b["image"], b["joint_in"])
             # the last half of the steps: the model has seen the frame a few times
             k = max(1, t // 2)
@@ -86,9 +86,9 @@ def _evaluate(module: Any, gen: torch.Generator, blob: int, batch: int, t: int,
 
 def blob_check(model_name: str, steps: int = 200, lr: float = 3e-3, blob: int = 4,
                seed: int = 0, batch: int = 8, t: int = 8, model: dict[str, Any] | None = None,
-               loss: dict[str, Any] | None = None) -> BlobReport:
-    """Train ``model_name`` (registry name) on ``batch`` x ``t`` blob sequences for ``steps``
-    Adam steps, then measure on fresh sequences.
+               loss: dict[str, Any] | None = None, size: int = 64) -> BlobReport:
+    """Train ``model_name`` (registry name) on ``batch`` x ``t`` blob sequences of ``size`` x
+    ``size`` frames for ``steps`` Adam steps, then measure on fresh sequences.
 
     ``t`` >= 8: the layered predictor reads the coordinates two steps late (eq. 5 feeds
     h_shared^t the modal states of t-1, and h_joint reads h_shared^{t-1}), so with 4 steps its
@@ -98,14 +98,14 @@ def blob_check(model_name: str, steps: int = 200, lr: float = 3e-3, blob: int = 
     gen = torch.Generator().manual_seed(seed)
     module = build_module(model_name, joint_dim=2, model=model, loss=loss, lr=lr,
                           normalizer={"joint_min": [0.0, 0.0], "joint_max": [1.0, 1.0],
-                                      "joint_range": [0.0, 1.0]}, image_size=[64, 64])
+                                      "joint_range": [0.0, 1.0]}, image_size=[size, size])
     opt = torch.optim.Adam(module.parameters(), lr=lr)
     module.train()
     for _ in range(steps):
-        losses = module.compute_losses(blob_batch(gen, batch=batch, t=t, blob=blob))
+        losses = module.compute_losses(blob_batch(gen, batch=batch, t=t, size=size, blob=blob))
         opt.zero_grad()
         losses["loss"].backward()
         opt.step()
     err, dist, spread = _evaluate(module, torch.Generator().manual_seed(seed + 1), blob, batch,
-                                  t)
+                                  t, size=size)
     return BlobReport(err, dist, spread, steps)
