@@ -196,8 +196,9 @@ def write_tables(results: pd.DataFrame, experiment: str, out: Path, trials: int,
     folder = Path(out) / tr._slug(experiment)
     folder.mkdir(parents=True, exist_ok=True)
     csv, md = folder / "generalisation.csv", folder / "generalisation.md"
-    results.to_csv(csv, index=False)
+    # The tree's state before this report's own files change it (they are tracked).
     commit, dirty = tr.git_state()
+    results.to_csv(csv, index=False)
     runs = results.drop_duplicates("source_run")
     lines = [f"# Generalisation — experiment `{experiment}`", "",
              f"Dragging success, k/n closed-loop trials [95% Wilson interval], {trials} seeded "
