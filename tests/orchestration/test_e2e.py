@@ -201,9 +201,13 @@ def test_generalisation_of_the_smoke_models(smoke: dict[str, object], tmp_path: 
         assert run.data.metrics["success/dragging/trials"] == 1
     md = (home / "reports" / EXPERIMENT / "generalisation.md").read_text()
     assert "relocation after the drag" in md and "Expert" in md and "## Provenance" in md
+    commits = {r.data.tags[tr.TAG_GIT_COMMIT] for r in runs}
+    assert all(f"`{c}`" in md for c in commits)  # the report names its runs' commits
     again = generalise()
     assert again.returncode == 0, again.stderr[-3000:]
     assert len(client.search_runs([exp])) == 2 * len(dc.SWEEP_MODELS)  # reused, not rerun
+    md = (home / "reports" / EXPERIMENT / "generalisation.md").read_text()
+    assert all(f"`{c}`" in md for c in commits)  # reused runs keep their commits
 
 
 def _collect_other(tmp_path: Path) -> Path:

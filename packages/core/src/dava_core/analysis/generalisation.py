@@ -119,20 +119,23 @@ def _policy(run: pd.Series, tmp: Path, tracking_uri: str) -> object:
 
 
 def _reusable(client: tr.MlflowClient, exp_id: str, source: str, cond: Condition, trials: int,
-              seed: int) -> tuple[int, int] | None:
+              seed: int) -> tuple[int, int, str, bool] | None:
+    """(k, n, commit, dirty) of a FINISHED evaluation of this cell, if one exists."""
     f = (f"tags.`{TAG_SOURCE}` = '{source}' AND tags.`{TAG_CONDITION}` = '{cond.key}' AND "
          f"tags.`{TAG_TRIALS}` = '{trials}' AND tags.`{TAG_LAYOUT_SEED}` = '{seed}' AND "
          "attributes.status = 'FINISHED'")
     for run in client.search_runs([exp_id], filter_string=f, max_results=1):
-        m = run.data.metrics
-        return int(m[tr.success_metric(MOTION, "count")]), int(m[tr.success_metric(MOTION,
-                                                                                   "trials")])
+        m, tags = run.data.metrics, run.data.tags
+        return (int(m[tr.success_metric(MOTION, "count")]),
+                int(m[tr.success_metric(MOTION, "trials")]),
+                tags.get(tr.TAG_GIT_COMMIT, "unknown"), tags.get(tr.TAG_GIT_DIRTY) != "false")
     return None
 
 
 def evaluate_experiment(client: tr.MlflowClient, experiment: str, conditions: list[Condition],
                         trials: int, seed: int, progress: bool = True) -> pd.DataFrame:
-    """One row per (source run, condition): model, seed, condition, k, n, run ids."""
+    """One row per (source run, condition): model, seed, condition, k, n, the source run id,
+    and the commit (and dirty flag) the evaluation ran at (a reused run's own)."""
     from dava_core.evaluation.rollout import default_horizon, evaluate
 
     used, _ = select_runs(load_runs(client, experiment))
@@ -164,10 +167,10 @@ def evaluate_experiment(client: tr.MlflowClient, experiment: str, conditions: li
                     tr.log_metrics(client, out.info.run_id,
                                    {**tr.success_metrics(res.counts()), **res.failure_metrics()})
                     cells.finish_run(client, out.info.run_id)
-                    done = (k, n)
+                    done = (k, n, commit, dirty)
                 rows.append({"model": run.model, "seed": run.seed, "condition": cond.key,
                              "label": cond.label, "k": done[0], "n": done[1],
-                             "source_run": run.run_id})
+                             "source_run": run.run_id, "commit": done[2], "dirty": done[3]})
     return pd.DataFrame(rows)
 
 
@@ -196,10 +199,11 @@ def write_tables(results: pd.DataFrame, experiment: str, out: Path, trials: int,
     folder = Path(out) / tr._slug(experiment)
     folder.mkdir(parents=True, exist_ok=True)
     csv, md = folder / "generalisation.csv", folder / "generalisation.md"
-    # The tree's state before this report's own files change it (they are tracked).
-    commit, dirty = tr.git_state()
     results.to_csv(csv, index=False)
     runs = results.drop_duplicates("source_run")
+    # The commits the cells were evaluated at, from their runs (a reused run keeps its own).
+    at = results.drop_duplicates(["commit", "dirty"])
+    commits = ", ".join(f"`{r.commit}`{' (dirty)' if r.dirty else ''}" for r in at.itertuples())
     lines = [f"# Generalisation — experiment `{experiment}`", "",
              f"Dragging success, k/n closed-loop trials [95% Wilson interval], {trials} seeded "
              f"layouts per condition (seed {seed}, the same for every model). Written by "
@@ -210,7 +214,7 @@ def write_tables(results: pd.DataFrame, experiment: str, out: Path, trials: int,
              "## Provenance", "",
              *[f"- {r.model} seed {r.seed}: source run `{r.source_run}`"
                for r in runs.itertuples()],
-             f"- evaluated at commit `{commit}`{' (dirty)' if dirty else ''}", ""]
+             f"- evaluated at commit(s) {commits}", ""]
     md.write_text("\n".join(lines))
     return md, csv
 
