@@ -57,11 +57,9 @@ def main() -> None:
     p.add_argument("--models", default="", help="comma-separated model names (default: all)")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args()
-    only = {m for m in a.models.split(",") if m}
-    unknown = only - {name for name, *_ in CASES}
-    if unknown:
-        p.error(f"unknown model(s) {sorted(unknown)}; known: "
-                f"{', '.join(sorted({name for name, *_ in CASES}))}")
+    only, known = {m for m in a.models.split(",") if m}, {name for name, *_ in CASES}
+    if only - known:
+        p.error(f"unknown model(s) {sorted(only - known)}; known: {', '.join(sorted(known))}")
     torch.set_num_threads(a.threads)
     print(f"blob check: {a.steps} Adam steps (lr 3e-3), batch 8 x T 8, "
           f"{a.blob}x{a.blob}-pixel blob on {a.size}x{a.size} frames")

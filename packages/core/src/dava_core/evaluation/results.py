@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,7 @@ from dava_sim.layouts import MOTIONS
 from dava_core.evaluation.rollout_outcome import GripperClose
 
 FAILURE_PREFIX = "failure"
-CLOSE_FIELDS = ("step", "object_xy_cm", "object_dz_cm", "tool_xy_cm")  # GripperClose's
+CLOSE_FIELDS = tuple(f.name for f in fields(GripperClose))  # step, then distances [cm]
 
 
 @dataclass
@@ -76,12 +76,12 @@ class TrialRecord:
 
 
 def _close_columns(prefix: str, close: GripperClose | None) -> dict[str, Any]:
-    """``<prefix>_step``, ``_object_xy_cm``, ``_object_dz_cm``, ``_tool_xy_cm`` (None: no
-    close); distances rounded to 0.1 mm."""
+    """``<prefix>_<field>`` for each field of :class:`GripperClose` (None: no close); the
+    distances rounded to 0.1 mm, the step as it is."""
     if close is None:
         return {f"{prefix}_{k}": None for k in CLOSE_FIELDS}
-    return {f"{prefix}_step": close.step,
-            **{f"{prefix}_{k}": round(getattr(close, k), 2) for k in CLOSE_FIELDS[1:]}}
+    values = {k: getattr(close, k) for k in CLOSE_FIELDS}
+    return {f"{prefix}_{k}": v if isinstance(v, int) else round(v, 2) for k, v in values.items()}
 
 
 CSV_COLUMNS: tuple[str, ...] = (

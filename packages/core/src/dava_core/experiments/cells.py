@@ -74,6 +74,15 @@ def owner_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{_STARTED:.0f}"
 
 
+def parse_owner(owner: str) -> tuple[str, int] | None:
+    """``(host, pid)`` of an owner id (``host:pid:start``); None when it is not one."""
+    try:
+        host, pid, _ = owner.strip().rsplit(":", 2)
+        return host, int(pid)
+    except ValueError:
+        return None
+
+
 def pid_alive(pid: int) -> bool:
     """Whether a process with this pid exists on this host."""
     try:
@@ -93,14 +102,15 @@ def owner_alive(tags: Mapping[str, str], now: float | None = None) -> bool:
         return False
     if owner == owner_id():
         return False
+    parsed = parse_owner(owner)
     try:
-        host, pid, _ = owner.rsplit(":", 2)
         age = (time.time() if now is None else now) - float(beat)
     except ValueError:
         return False
-    if age > STALE_AFTER_S:
+    if parsed is None or age > STALE_AFTER_S:
         return False
-    return pid_alive(int(pid)) if host == socket.gethostname() else True
+    host, pid = parsed
+    return pid_alive(pid) if host == socket.gethostname() else True
 
 
 def claim(client: MlflowClient, run_id: str) -> None:

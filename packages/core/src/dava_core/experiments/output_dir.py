@@ -15,7 +15,7 @@ import os
 import socket
 from pathlib import Path
 
-from dava_core.experiments.cells import owner_id, pid_alive
+from dava_core.experiments.cells import owner_id, parse_owner, pid_alive
 
 OWNER_FILE = "owner.txt"
 
@@ -26,14 +26,13 @@ class OutputDirBusy(RuntimeError):
 
 def _live_owner(text: str) -> str | None:
     """``text`` (an owner id) if it names another process that is still alive on this host."""
-    try:
-        host, pid, _ = text.strip().rsplit(":", 2)
-        pid_i = int(pid)
-    except ValueError:
+    parsed = parse_owner(text)
+    if parsed is None:
         return None  # garbled: no owner to protect
-    if host != socket.gethostname() or pid_i == os.getpid():
+    host, pid = parsed
+    if host != socket.gethostname() or pid == os.getpid():
         return None  # another host's folder copied here, or this process's own
-    return text.strip() if pid_alive(pid_i) else None
+    return text.strip() if pid_alive(pid) else None
 
 
 def claim_output_dir(path: Path) -> None:
