@@ -18,6 +18,7 @@ import pytest
 from dava_core.experiments import cells
 from dava_core.experiments import config as dc
 from dava_core.experiments import tracking as tr
+from omegaconf import OmegaConf
 
 BIN = Path(sys.executable).parent
 SMOKE_TRIALS = 2
@@ -312,6 +313,12 @@ def test_killed_run_resumes_into_the_same_run(tmp_path: Path) -> None:
         "eval/videos/picking_trial000.mp4"}
     steps = sorted({m.step for m in client.get_metric_history(run.info.run_id, "train/loss")})
     assert steps == list(range(epochs))
+    # Hydra's record of the run, written by dava-train once it owns the folder
+    folder = Path(run.data.tags["dava.train_dir"])
+    assert (folder / ".hydra" / "overrides.yaml").read_text().count("model=passive_single") == 1
+    assert "hydra" not in OmegaConf.load(folder / ".hydra" / "config.yaml")
+    assert OmegaConf.load(folder / ".hydra" / "hydra.yaml").hydra.job.name == "train_app"
+    assert "Seed set to" in (folder / "train_app.log").read_text()
     import torch
 
     ckpt = torch.load(Path(run.data.tags["dava.train_dir"]) / "checkpoints" / "last.ckpt",
@@ -374,10 +381,8 @@ def test_output_folder_of_a_live_run_is_refused(tmp_path: Path) -> None:
     assert proc.returncode == 2, proc.stderr[-2000:]
     assert proc.stderr.count("dava-train: error:") == 1 and "Traceback" not in proc.stderr
     assert f"output folder {out} is in use by another dava-train" in proc.stderr
-    # Hydra writes its own .hydra/ and log first; nothing of the run itself is written
-    assert not {"resolved_config.yaml", "cell.txt", "checkpoints", "eval"} & {
-        p.name for p in out.iterdir()}
-    assert (out / "owner.txt").is_file()
+    # nothing is written into the owner's folder, not even Hydra's record of the run
+    assert {p.name for p in out.iterdir()} == {"owner.txt"}
     db = tmp_path / "mlruns" / "mlflow.db"
     if db.exists():
         client = tr.connect(f"sqlite:///{db}")

@@ -29,6 +29,15 @@ hydra:
     subdir: ${hydra.job.num}_${model.name}-s${seed}   # unique per job, whatever the sweep varies
   job:
     chdir: false
+  # Hydra would write .hydra/ and open train_app.log in the run's folder before dava-train
+  # could claim it (experiments/output_dir.py); dava-train writes both once the folder is its own.
+  output_subdir: null
+  job_logging:
+    handlers:
+      file:
+        delay: true   # never opened by Hydra: the root logger gets dava-train's own file handler
+    root:
+      handlers: [console]
   callbacks:
     # Checks the MLflow store and creates the experiment once, in the launching process,
     # before parallel jobs race to create the sqlite tables.

@@ -11,13 +11,16 @@ process (the same ``hydra.run.dir`` given again) is taken over.
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 from pathlib import Path
+from typing import Any
 
 from dava_core.experiments.cells import owner_id, parse_owner, pid_alive
 
 OWNER_FILE = "owner.txt"
+_RUN_LOG = "_dava_run_log"  # marks the log handler record_hydra_run adds
 
 
 class OutputDirBusy(RuntimeError):
@@ -64,3 +67,36 @@ def claim_output_dir(path: Path) -> None:
         return
     raise OutputDirBusy(f"output folder {path}: could not claim {marker} (another process keeps "
                         "taking it); give this run its own folder with hydra.run.dir=<path>")
+
+
+
+def record_hydra_run(path: Path, cfg: Any) -> None:
+    """Write what Hydra itself would have written into the run's folder ``path``: its
+    ``.hydra/`` (``config.yaml`` = ``cfg``, the job's config; ``hydra.yaml``;
+    ``overrides.yaml``) and the job's log file (``<job name>.log``: every log record from now
+    on). Called after :func:`claim_output_dir`, so that a refused process leaves the owner's
+    record untouched (the primary config turns Hydra's own writes off). Nothing happens when
+    not run under ``@hydra.main``."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    if not HydraConfig.initialized():
+        return
+    hydra_cfg = HydraConfig.instance().cfg  # {"hydra": ...}
+    hc = hydra_cfg.hydra
+    record = path / ".hydra"
+    record.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, record / "config.yaml")
+    OmegaConf.save(hydra_cfg, record / "hydra.yaml")
+    OmegaConf.save(hc.overrides.task, record / "overrides.yaml")
+
+    root = logging.getLogger()
+    for old in [h for h in root.handlers if getattr(h, _RUN_LOG, False)]:
+        root.removeHandler(old)  # a previous job's, in a launcher process that runs several
+        old.close()
+    handler = logging.FileHandler(path / f"{hc.job.name}.log")
+    setattr(handler, _RUN_LOG, True)
+    fmt = OmegaConf.select(hc, "job_logging.formatters.simple.format",
+                           default="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+    handler.setFormatter(logging.Formatter(fmt))
+    root.addHandler(handler)

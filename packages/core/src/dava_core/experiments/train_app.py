@@ -41,7 +41,7 @@ from omegaconf import DictConfig, OmegaConf
 from dava_core.experiments import cells
 from dava_core.experiments import config as dc
 from dava_core.experiments import tracking as tr
-from dava_core.experiments.output_dir import OutputDirBusy, claim_output_dir
+from dava_core.experiments.output_dir import OutputDirBusy, claim_output_dir, record_hydra_run
 from dava_core.experiments.pipeline import evaluate_from_config, fit_from_config, policy_from_config
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering, as in the Makefile
@@ -123,6 +123,7 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
         if _multirun():
             raise
         raise SystemExit(2) from None
+    record_hydra_run(out, cfg)  # .hydra/ and the log, now that the folder is this run's
     resolved = out / "resolved_config.yaml"
     resolved.write_text(OmegaConf.to_yaml(cfg, resolve=True))
     name, seed = str(cfg.model.name), int(cfg.seed)
