@@ -98,10 +98,10 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
         assert int(n) == SMOKE_TRIALS and 0 <= int(k) <= SMOKE_TRIALS, value
     md = (home / "reports" / EXPERIMENT / "success_rates.md").read_text()
     assert "## Provenance" in md and "smoke" in md
-    jobs = sorted(p for p in Path(str(smoke["sweep_dir"])).iterdir() if p.is_dir())
-    assert len(jobs) == len(dc.SWEEP_MODELS)
-    for job in jobs:  # each job's own Hydra record and log (a launcher worker runs several)
-        model = job.name.split("_", 1)[1].rsplit("-s", 1)[0]
+    sweep_dir = Path(str(smoke["sweep_dir"]))
+    assert len([p for p in sweep_dir.iterdir() if p.is_dir()]) == len(dc.SWEEP_MODELS)
+    for model in dc.SWEEP_MODELS:  # each job's own Hydra record and log (a worker runs several)
+        (job,) = sweep_dir.glob(f"*_{cells.run_name(model, 0)}")
         assert f"model={model}" in (job / ".hydra" / "overrides.yaml").read_text()
         seeded = (job / "train_app.log").read_text().count("Seed set to")
         assert seeded == (0 if model == dc.EXPERT else 1), (job.name, seeded)  # its own only

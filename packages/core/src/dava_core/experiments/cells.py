@@ -103,11 +103,13 @@ def owner_alive(tags: Mapping[str, str], now: float | None = None) -> bool:
     if owner == owner_id():
         return False
     parsed = parse_owner(owner)
+    if parsed is None:
+        return False
     try:
         age = (time.time() if now is None else now) - float(beat)
     except ValueError:
         return False
-    if parsed is None or age > STALE_AFTER_S:
+    if age > STALE_AFTER_S:
         return False
     host, pid = parsed
     return pid_alive(pid) if host == socket.gethostname() else True

@@ -69,14 +69,13 @@ def claim_output_dir(path: Path) -> None:
                         "taking it); give this run its own folder with hydra.run.dir=<path>")
 
 
-
 def record_hydra_run(path: Path, cfg: Any) -> None:
     """Write what Hydra itself would have written into the run's folder ``path``: its
     ``.hydra/`` (``config.yaml`` = ``cfg``, the job's config; ``hydra.yaml``;
-    ``overrides.yaml``) and the job's log file (``<job name>.log``: every log record from now
-    on). Called after :func:`claim_output_dir`, so that a refused process leaves the owner's
-    record untouched (the primary config turns Hydra's own writes off). Nothing happens when
-    not run under ``@hydra.main``."""
+    ``overrides.yaml``) and the job's log file (Hydra's ``file`` handler, which the primary
+    config leaves unopened and off the root logger: every log record from now on). Called after
+    :func:`claim_output_dir`, so that a refused process leaves the owner's record untouched.
+    Nothing happens when not run under ``@hydra.main``."""
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 
@@ -94,9 +93,10 @@ def record_hydra_run(path: Path, cfg: Any) -> None:
     for old in [h for h in root.handlers if getattr(h, _RUN_LOG, False)]:
         root.removeHandler(old)  # a previous job's, in a launcher process that runs several
         old.close()
-    handler = logging.FileHandler(path / f"{hc.job.name}.log")
+    spec = OmegaConf.select(hc, "job_logging.handlers.file")
+    if spec is None:
+        return  # a job_logging without a log file
+    handler = logging.FileHandler(spec.filename)
     setattr(handler, _RUN_LOG, True)
-    fmt = OmegaConf.select(hc, "job_logging.formatters.simple.format",
-                           default="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
-    handler.setFormatter(logging.Formatter(fmt))
+    handler.setFormatter(logging.Formatter(hc.job_logging.formatters[spec.formatter].format))
     root.addHandler(handler)
