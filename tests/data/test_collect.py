@@ -116,8 +116,8 @@ def test_validation_layouts_do_not_depend_on_the_other_motions() -> None:
     full = _episode_plan(CollectConfig(out="x.h5", limit=1, val_per_motion=2))["val"]
     drag = _episode_plan(CollectConfig(out="x.h5", limit=1, val_per_motion=2,
                                        motions=("dragging",)))["val"]
-    full_drag = [lay.to_dict() for m, lay, *_ in full if m == "dragging"]
-    assert [lay.to_dict() for _, lay, *_ in drag] == full_drag and len(full_drag) == 2
+    full_drag = [ep.layout.to_dict() for ep in full if ep.motion == "dragging"]
+    assert [ep.layout.to_dict() for ep in drag] == full_drag and len(full_drag) == 2
 
 
 def test_perturbed_demos_per_layout(tmp_path: Path) -> None:

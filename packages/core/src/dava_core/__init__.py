@@ -4,7 +4,7 @@
 
     data/         demonstrations -> batches (DemoDataModule, Normalizer)
     models/       attention family, baselines' registry, loss, Lightning module
-    training/     fit_model, learnability checks
+    training/     fit_model, learnability checks, dava-dagger (policy-driven demonstrations)
     evaluation/   policies, closed-loop rollouts, verdicts, videos, dava-eval
     analysis/     attention probe, Table II roles, LSTM-state PCA
     experiments/  configs, dava-train (Hydra), MLflow tracking, reports, dava-tune

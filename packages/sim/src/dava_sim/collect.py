@@ -9,6 +9,9 @@ Usage::
 
     dava-collect                                  # data/tooluse.h5, seed 0
     dava-collect --out data/s1.h5 --seed 1 --image-size 64
+
+``dava-dagger`` (``dava_core.training.dagger``) adds training episodes in which a trained policy
+drives the arm and the expert's plan is the label (``policy_demos_per_layout``).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import argparse
 import dataclasses
 import hashlib
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +30,7 @@ from tqdm import tqdm
 
 from .dataset import DatasetError, Episode, read_attrs, write_dataset
 from .env import CONTROL_DT, PHYSICS_DT, PRIVILEGED_KEYS, ToolUseEnv
-from .expert import PHASES, ActionNoise, run_episode
+from .expert import PHASES, ActionNoise, Perturbation, run_episode
 from .layouts import MOTIONS, Layout, sample_test_layouts, training_layouts
 
 # The modules whose code determines a dataset's content.
@@ -66,6 +69,12 @@ class CollectConfig:
     # return to it. 0 = clean demonstrations. Validation episodes are always clean.
     action_noise: float = 0.0
     noise_retries: int = 4  # a perturbed demo the expert fails is redone with new noise
+    # Policy-driven training episodes (DAgger-style; dava-dagger): K more per training layout,
+    # drawn after all the others (so the clean episodes equal a file collected without them),
+    # each driven by a trained policy outside precise phases, labelled with the expert's plan.
+    policy_demos_per_layout: int = 0
+    policy_share: float = 1.0  # fraction of the policy's deviation from the plan executed
+    policy_source: str = ""  # which checkpoint drove them (name and sha256), for provenance
 
     def validate(self) -> None:
         if self.image_size < 16 or self.image_size > 512:
@@ -78,6 +87,13 @@ class CollectConfig:
             raise ValueError(f"demos_per_layout={self.demos_per_layout}: use 1..8")
         if not 0.0 <= self.action_noise <= 0.2:
             raise ValueError(f"action_noise={self.action_noise}: use 0..0.2 rad (0 = clean)")
+        if not 0 <= self.policy_demos_per_layout <= 8:
+            raise ValueError(f"policy_demos_per_layout={self.policy_demos_per_layout}: use 0..8")
+        if not 0.0 < self.policy_share <= 1.0:
+            raise ValueError(f"policy_share={self.policy_share}: use a fraction in (0, 1]")
+        if self.policy_demos_per_layout and not self.policy_source:
+            raise ValueError("policy_demos_per_layout > 0 needs the policy that drives them: "
+                             "collect them with dava-dagger --checkpoint CKPT")
         if self.val_per_motion < 0:
             raise ValueError(f"val_per_motion={self.val_per_motion}: must be >= 0")
         unknown = [m for m in self.motions if m not in MOTIONS]
@@ -87,57 +103,93 @@ class CollectConfig:
             raise ValueError(f"out={self.out}: the dataset file must end in .h5 or .hdf5")
 
 
-def _episode_plan(cfg: CollectConfig) -> dict[str, list[tuple[str, Layout, int, float]]]:
-    """(motion, layout, episode seed, action noise) for every episode of each split, in a
-    fixed order."""
+@dataclass(frozen=True)
+class _Planned:
+    """One episode to demonstrate: what drives the arm besides the plan."""
+
+    motion: str
+    layout: Layout
+    seed: int
+    action_noise: float = 0.0  # DART std [rad], 0 = none
+    policy_driven: bool = False
+
+
+# A factory of the policy's drive for one try of a policy-driven episode: (try index) ->
+# Perturbation. A fresh one per try, so the policy's recurrent state starts at every reset.
+PolicyDrive = Callable[[int], Perturbation]
+
+
+def _episode_plan(cfg: CollectConfig) -> dict[str, list[_Planned]]:
+    """Every episode of each split, in a fixed order. Policy-driven episodes are drawn last, so
+    the others do not depend on them."""
     rng = np.random.default_rng(cfg.seed)
     train, val = [], []
     for motion in cfg.motions:
         for _ in range(cfg.demos_per_layout):
             layouts = training_layouts(motion, jitter=cfg.jitter, rng=rng)
             for layout in layouts[: cfg.limit or None]:
-                train.append((motion, layout, int(rng.integers(2**31)), cfg.action_noise))
+                train.append(_Planned(motion, layout, int(rng.integers(2**31)),
+                                      cfg.action_noise))
         val_seed = val_layout_seed(cfg.seed, motion)
         for layout in sample_test_layouts(motion, cfg.val_per_motion, seed=val_seed):
-            val.append((motion, layout, int(rng.integers(2**31)), 0.0))
+            val.append(_Planned(motion, layout, int(rng.integers(2**31))))
+    for motion in cfg.motions:
+        for _ in range(cfg.policy_demos_per_layout):
+            layouts = training_layouts(motion, jitter=cfg.jitter, rng=rng)
+            for layout in layouts[: cfg.limit or None]:
+                train.append(_Planned(motion, layout, int(rng.integers(2**31)),
+                                      policy_driven=True))
     return {"train": train, "val": val}
 
 
-def _demonstrate(env: ToolUseEnv, motion: str, layout: Layout, ep_seed: int, noise: float,
-                 retries: int) -> dict:
-    """One expert episode; a perturbed one the expert fails is redone with fresh noise (the
-    plan and layout stay), up to ``retries`` times."""
-    for attempt in range(retries + 1 if noise > 0 else 1):
-        perturb = (ActionNoise(noise, np.random.default_rng([ep_seed, attempt]))
-                   if noise > 0 else None)
-        rec = run_episode(env, motion, rng=np.random.default_rng(ep_seed), layout=layout,
+def _demonstrate(env: ToolUseEnv, ep: _Planned, retries: int,
+                 policy_drive: PolicyDrive | None) -> tuple[dict, int]:
+    """One expert episode and its number of tries. A perturbed one the expert fails is redone
+    (the plan and layout stay) up to ``retries`` times: with fresh noise, or with the policy's
+    drive for that try (:func:`dava_core.training.dagger.policy_drive` halves its share)."""
+    perturbed = ep.action_noise > 0 or ep.policy_driven
+    for attempt in range(retries + 1 if perturbed else 1):
+        perturb: Perturbation | None = None
+        if ep.policy_driven:
+            assert policy_drive is not None  # checked by collect()
+            perturb = policy_drive(attempt)
+        elif ep.action_noise > 0:
+            perturb = ActionNoise(ep.action_noise, np.random.default_rng([ep.seed, attempt]))
+        rec = run_episode(env, ep.motion, rng=np.random.default_rng(ep.seed), layout=ep.layout,
                           noise=perturb)
         if rec["success"]:
             break
-    return rec
+    return rec, attempt + 1
 
 
-def _run(plan: list[tuple[str, Layout, int, float]], env: ToolUseEnv, cfg: CollectConfig,
-         bar: tqdm) -> Iterator[Episode]:
-    for motion, layout, ep_seed, noise in plan:
-        rec = _demonstrate(env, motion, layout, ep_seed, noise, cfg.noise_retries)
+def _run(plan: list[_Planned], env: ToolUseEnv, cfg: CollectConfig, bar: tqdm,
+         policy_drive: PolicyDrive | None, tries: dict[str, int]) -> Iterator[Episode]:
+    for ep in plan:
+        rec, n = _demonstrate(env, ep, cfg.noise_retries, policy_drive)
+        if ep.policy_driven:
+            tries[f"{n} tries"] = tries.get(f"{n} tries", 0) + 1
         if cfg.require_success and not rec["success"]:
-            how = f" with action noise {noise} rad, {cfg.noise_retries + 1} tries" if noise else ""
+            how = (f" with action noise {ep.action_noise} rad" if ep.action_noise else
+                   f" driven by {cfg.policy_source}" if ep.policy_driven else "")
+            if how:
+                how += f", {cfg.noise_retries + 1} tries"
+            fix = (" or a smaller --action-noise" if ep.action_noise else
+                   " or a smaller --policy-share" if ep.policy_driven else "")
             raise RuntimeError(
-                f"the scripted expert failed a {motion} episode at layout {layout.to_dict()} "
-                f"(seed {ep_seed}{how}); nothing was written. Re-run with another --seed"
-                f"{' or a smaller --action-noise' if noise else ''}, or report it."
+                f"the scripted expert failed a {ep.motion} episode at layout "
+                f"{ep.layout.to_dict()} (seed {ep.seed}{how}); nothing was written. Re-run "
+                f"with another --seed{fix}, or report it."
             )
         bar.update(1)
         yield Episode(
-            motion=motion,
+            motion=ep.motion,
             image=rec["image"],
             joint=rec["joint"],
             action=rec["action"],
             phase=rec["phase"],
             privileged={k: rec[k] for key in PRIVILEGED_KEYS for k in (key, f"{key}_uv")},
-            layout=layout.to_dict(),
-            seed=ep_seed,
+            layout=ep.layout.to_dict(),
+            seed=ep.seed,
             success=bool(rec["success"]),
         )
 
@@ -170,16 +222,23 @@ def is_up_to_date(cfg: CollectConfig) -> bool:
             and attrs.get("sim_source_hash") == sim_source_hash())
 
 
-def collect(cfg: CollectConfig, progress: bool = True, skip_existing: bool = False) -> Path:
+def collect(cfg: CollectConfig, progress: bool = True, skip_existing: bool = False,
+            policy_drive: PolicyDrive | None = None,
+            tries: dict[str, int] | None = None) -> Path:
     """Collect the dataset described by ``cfg``; returns the written path.
 
     With ``skip_existing`` an up-to-date file (same config, schema and MuJoCo) is kept as is.
+    ``policy_drive`` drives the policy-driven episodes (``cfg.policy_demos_per_layout``);
+    ``tries``, if given, receives how many of them took 1, 2, ... tries.
     """
     cfg.validate()
+    if cfg.policy_demos_per_layout and policy_drive is None:
+        raise ValueError("policy_demos_per_layout > 0 needs a policy_drive (dava-dagger builds "
+                         "it from a checkpoint)")
     if skip_existing and is_up_to_date(cfg):
         return Path(cfg.out)
     plan = _episode_plan(cfg)
-    first = plan["train"][0][1]
+    first = plan["train"][0].layout
     env = ToolUseEnv(first, image_size=(cfg.image_size, cfg.image_size))
     attrs = {
         "mujoco_version": mujoco.__version__,
@@ -198,15 +257,19 @@ def collect(cfg: CollectConfig, progress: bool = True, skip_existing: bool = Fal
     try:
         with tqdm(total=total, desc="collect", unit="ep", disable=not progress) as bar:
             return write_dataset(
-                cfg.out, attrs, {split: _run(p, env, cfg, bar) for split, p in plan.items()}
+                cfg.out, attrs,
+                {split: _run(p, env, cfg, bar, policy_drive, tries if tries is not None else {})
+                 for split, p in plan.items()}
             )
     finally:
         env.close()
 
 
-def _parse(argv: list[str] | None) -> tuple[CollectConfig, argparse.Namespace]:
+def build_parser(prog: str = "dava-collect", description: str | None = None
+                 ) -> argparse.ArgumentParser:
+    """The collection options (``dava-dagger`` adds its own to these)."""
     d = CollectConfig()
-    p = argparse.ArgumentParser(prog="dava-collect", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog=prog, description=description or __doc__.split("\n")[0])
     p.add_argument("--out", type=Path, default=d.out, help=f"output HDF5 file ({d.out})")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--image-size", type=int, default=d.image_size)
@@ -224,11 +287,21 @@ def _parse(argv: list[str] | None) -> tuple[CollectConfig, argparse.Namespace]:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--skip-existing", action="store_true",
                    help="keep an existing file made from the same config")
-    a = p.parse_args(argv)
+    return p
+
+
+def config_from_args(a: argparse.Namespace, **extra: object) -> CollectConfig:
+    """The :class:`CollectConfig` of parsed :func:`build_parser` options (``extra`` adds
+    fields)."""
     return CollectConfig(out=a.out, seed=a.seed, image_size=a.image_size, jitter=a.jitter,
                          val_per_motion=a.val_per_motion, limit=a.limit, motions=tuple(a.motions),
                          demos_per_layout=a.demos_per_layout, action_noise=a.action_noise,
-                         require_success=not a.allow_failures), a
+                         require_success=not a.allow_failures, **extra)  # type: ignore[arg-type]
+
+
+def _parse(argv: list[str] | None) -> tuple[CollectConfig, argparse.Namespace]:
+    a = build_parser().parse_args(argv)
+    return config_from_args(a), a
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,7 +17,7 @@ dragging 60, consecutive 120 (drag 60 + one neutral frame + pick 59).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -253,6 +253,15 @@ NOISE_LOOKAHEAD = 8  # frames: noise is off this long before a precise phase (se
 NOISE_CORRELATION = 0.85  # per-step AR(1) factor of the action noise (about 0.7 s at 10 Hz)
 
 
+class Perturbation(Protocol):
+    """What drives the arm off the plan during a demonstration: ``(plan target (8,), frames
+    until the next precise phase (:func:`frames_to_precise`), the observation of the frame just
+    seen) -> executed command (8,)``. The label stays the plan; a perturbation must leave the
+    command to the plan during precise phases (``to_precise == 0``)."""
+
+    def __call__(self, target: np.ndarray, to_precise: int, obs: Any) -> np.ndarray: ...
+
+
 class ActionNoise:
     """DART-style perturbation of the executed command (Laskey et al., CoRL 2017).
 
@@ -260,7 +269,7 @@ class ActionNoise:
     (7 arm joints, rad; the gripper is never perturbed) is a smooth AR(1) process of stationary
     std ``scale``. The recorded states then leave the plan, and the labels say how to come back
     to it: the examples a learned policy needs when its own errors push it off the path.
-    ``gate(t)`` in [0, 1] switches it off before and during precise phases.
+    It is off from :data:`NOISE_LOOKAHEAD` frames before a precise phase and during it.
     """
 
     def __init__(self, scale: float, rng: np.random.Generator) -> None:
@@ -270,25 +279,35 @@ class ActionNoise:
         self.rng = rng
         self.offset = np.zeros(8)
 
-    def __call__(self, target: np.ndarray, gate: float) -> np.ndarray:
+    def __call__(self, target: np.ndarray, to_precise: int, obs: Any = None) -> np.ndarray:
+        gate = 1.0 if to_precise > NOISE_LOOKAHEAD else 0.0
         a = NOISE_CORRELATION
         self.offset[:7] = a * self.offset[:7] + np.sqrt(1 - a * a) * self.scale * \
             self.rng.standard_normal(7)
         return (target + gate * self.offset).astype(np.float32)
 
 
-def _noise_gate(expert: ScriptedExpert, frame: int) -> float:
-    """1 when no precise phase is planned within NOISE_LOOKAHEAD frames of ``frame``, else 0."""
-    last = min(frame + NOISE_LOOKAHEAD, len(expert._phases) - 1)
-    ahead = expert._phases[frame:last + 1]
-    return 0.0 if any(p in PRECISE_PHASES for p in ahead) or frame >= expert.length - 1 else 1.0
+NEVER = 10**6  # frames_to_precise when no precise phase is planned ahead
+
+
+def frames_to_precise(expert: ScriptedExpert, frame: int) -> int:
+    """Frames from ``frame`` to the first planned precise phase at or after it (0: ``frame``
+    is precise, or is the episode's last, whose command must be the plan too); :data:`NEVER`
+    when none is planned ahead."""
+    if frame >= expert.length - 1:
+        return 0
+    for d, phase in enumerate(expert._phases[frame:]):
+        if phase in PRECISE_PHASES:
+            return d
+    return NEVER
 
 
 def run_episode(env: ToolUseEnv, motion: str, rng: np.random.Generator | None = None,
-                layout: Any = None, noise: ActionNoise | None = None) -> dict[str, Any]:
+                layout: Any = None, noise: Perturbation | None = None) -> dict[str, Any]:
     """Reset ``env`` (optionally to ``layout``) and run the expert for ``motion``.
 
-    ``noise``: perturb the executed command (:class:`ActionNoise`); ``action`` stays the plan.
+    ``noise``: perturb the executed command (:class:`ActionNoise`, or a learned policy's
+    drive, ``dava_core.training.dagger``); ``action`` stays the plan.
 
     Returns per-frame arrays (T = 60/60/120): ``image`` (T,H,W,3) uint8, ``joint`` (T,8)
     float32 observed, ``action`` (T,8) float32 target applied after each frame (the last one
@@ -325,7 +344,8 @@ def run_episode(env: ToolUseEnv, motion: str, rng: np.random.Generator | None = 
         target, _ = expert.next_target(t)
         out["action"][t] = target
         if t < T - 1:
-            executed = target if noise is None else noise(target, _noise_gate(expert, t + 1))
+            executed = (target if noise is None
+                        else noise(target, frames_to_precise(expert, t + 1), obs))
             obs = env.step(executed)
     out["success"] = tracker.success(env)
     out["motion"] = motion
