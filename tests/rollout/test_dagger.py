@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 from dava_core.evaluation.policy import load_policy
-from dava_core.training.dagger import LOOKAHEAD, PolicyDriven, main
+from dava_core.training.dagger import DEFAULT_OUT, LOOKAHEAD, PolicyDriven, main
 from dava_sim.collect import CollectConfig, collect
 from dava_sim.dataset import read_dataset
 from dava_sim.env import ToolUseEnv
@@ -92,3 +92,4 @@ def test_bad_inputs_name_the_fix_and_write_nothing(tiny_checkpoint: Path, tmp_pa
     with pytest.raises(ValueError, match="dava-dagger --checkpoint"):
         CollectConfig(out=out, policy_demos_per_layout=1).validate()
     assert not out.exists()
+    assert DEFAULT_OUT != CollectConfig().out, "dava-dagger must not overwrite dava-collect's file"

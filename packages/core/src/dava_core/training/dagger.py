@@ -28,7 +28,7 @@ ones per training layout (12K per motion); validation episodes stay clean.
         --out data/quick_dagger.h5 --jitter 0.03 --demos-per-layout 2 --seed 1 \\
         --policy-demos-per-layout 2
 
-then train with ``data.name=quick_dagger``.
+then train with ``data.name=quick_dagger``. Without ``--out`` it writes ``data/dagger.h5``.
 """
 
 from __future__ import annotations
@@ -50,6 +50,7 @@ from dava_core.evaluation.policy import CheckpointError, ModelPolicy, load_polic
 # still correct it; 4 frames = 0.4 s), then hands over linearly.
 LOOKAHEAD = 4
 GATE_RATE = 0.25  # after a precise phase the policy's gate rises at most this much per frame
+DEFAULT_OUT = Path("data/dagger.h5")
 ARM_JOINTS = 7  # the gripper opening (index 7) always follows the plan
 
 
@@ -99,6 +100,8 @@ def checkpoint_id(path: Path) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = build_parser("dava-dagger", __doc__.split("\n")[0])
+    # never dava-collect's default file: a run without --out must not replace the demonstrations
+    p.set_defaults(out=DEFAULT_OUT)
     p.add_argument("--checkpoint", type=Path, required=True,
                    help="the trained policy that drives the arm (a last.ckpt)")
     p.add_argument("--policy-demos-per-layout", type=int, default=2,
