@@ -163,11 +163,11 @@ def _demonstrate(env: ToolUseEnv, ep: _Planned, retries: int,
 
 
 def _run(plan: list[_Planned], env: ToolUseEnv, cfg: CollectConfig, bar: tqdm,
-         policy_drive: PolicyDrive | None, tries: dict[str, int]) -> Iterator[Episode]:
+         policy_drive: PolicyDrive | None, tries: dict[int, int]) -> Iterator[Episode]:
     for ep in plan:
         rec, n = _demonstrate(env, ep, cfg.noise_retries, policy_drive)
         if ep.policy_driven:
-            tries[f"{n} tries"] = tries.get(f"{n} tries", 0) + 1
+            tries[n] = tries.get(n, 0) + 1
         if cfg.require_success and not rec["success"]:
             how = (f" with action noise {ep.action_noise} rad" if ep.action_noise else
                    f" driven by {cfg.policy_source}" if ep.policy_driven else "")
@@ -224,12 +224,12 @@ def is_up_to_date(cfg: CollectConfig) -> bool:
 
 def collect(cfg: CollectConfig, progress: bool = True, skip_existing: bool = False,
             policy_drive: PolicyDrive | None = None,
-            tries: dict[str, int] | None = None) -> Path:
+            tries: dict[int, int] | None = None) -> Path:
     """Collect the dataset described by ``cfg``; returns the written path.
 
     With ``skip_existing`` an up-to-date file (same config, schema and MuJoCo) is kept as is.
     ``policy_drive`` drives the policy-driven episodes (``cfg.policy_demos_per_layout``);
-    ``tries``, if given, receives how many of them took 1, 2, ... tries.
+    ``tries``, if given, receives {number of tries: policy-driven episodes that took it}.
     """
     cfg.validate()
     if cfg.policy_demos_per_layout and policy_drive is None:

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from dava_sim.dataset import Episode
 from dava_sim.ik import IKSolver
+from dava_sim.scene import ARM_JOINTS as ARM_JOINT_NAMES
 from dava_sim.scene import GRIPPER_MAX_OPENING, build_scene_xml
 
 from dava_core.analysis.teacher_forcing import teacher_forced
@@ -35,7 +36,7 @@ from dava_core.data.normalize import Normalizer
 PRECISION_PREFIX = "precision"
 TIP_METRIC = f"{PRECISION_PREFIX}/tip_cm"
 GRASP_TIP_METRIC = f"{PRECISION_PREFIX}/grasp_tip_cm"
-ARM_JOINTS = 7
+ARM_JOINTS = len(ARM_JOINT_NAMES)  # the joint vector: these angles, then the gripper
 # the expert's own pick fails beyond this offset from the planned grasp (either axis)
 GRASP_TOLERANCE_CM = 2.0
 

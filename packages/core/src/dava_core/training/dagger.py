@@ -42,6 +42,7 @@ import numpy as np
 import torch
 from dava_sim.collect import PolicyDrive, build_parser, collect, config_from_args
 from dava_sim.dataset import DatasetError
+from dava_sim.scene import ARM_JOINTS as ARM_JOINT_NAMES
 
 from dava_core.evaluation.policy import CheckpointError, ModelPolicy, load_policy
 
@@ -51,7 +52,7 @@ from dava_core.evaluation.policy import CheckpointError, ModelPolicy, load_polic
 LOOKAHEAD = 4
 GATE_RATE = 0.25  # after a precise phase the policy's gate rises at most this much per frame
 DEFAULT_OUT = Path("data/dagger.h5")
-ARM_JOINTS = 7  # the gripper opening (index 7) always follows the plan
+ARM_JOINTS = len(ARM_JOINT_NAMES)  # the gripper opening (after them) always follows the plan
 
 
 class PolicyDriven:
@@ -111,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--torch-threads", type=int, default=1)
     a = p.parse_args(argv)
     torch.set_num_threads(a.torch_threads)
-    tries: dict[str, int] = {}
+    tries: dict[int, int] = {}
     try:
         policy = load_policy(a.checkpoint, device="cpu", joint_dim=8)
         if policy.image_size != (a.image_size, a.image_size):
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     except (CheckpointError, ValueError, DatasetError, RuntimeError) as exc:
         print(f"dava-dagger: error: {exc}", file=sys.stderr)
         return 2
-    told = ", ".join(f"{v} took {k}" for k, v in sorted(tries.items())) or "none new"
+    told = ", ".join(f"{v} took {k} tries" for k, v in sorted(tries.items())) or "none new"
     print(f"dava-dagger: wrote {path} (policy-driven episodes: {told})")
     return 0
 
