@@ -36,6 +36,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
 from dava_core.models.plain_config import PlainConfig
 from torch import Tensor, nn
@@ -81,9 +82,11 @@ class FCNAttention(nn.Module):
     """Key FCN -> spatial-softmax keypoints; feature FCN; LSTM over [keypoints, joint];
     keypoint-guided image decoder."""
 
-    def __init__(self, cfg: FCNAttentionConfig, joint_dim: int) -> None:
+    def __init__(self, cfg: FCNAttentionConfig, joint_dim: int,
+                 frame: FrameCentering | None = None) -> None:
         super().__init__()
         self.cfg, self.joint_dim = cfg, int(joint_dim)
+        self.frame = frame  # input-frame centering (dava_core.models.frame), or None
         n = cfg.heads
         filters = [*cfg.conv_filters, n]
         self.key_fcn = ConvEncoder(3, filters, cfg.kernel_size, cfg.strides,
@@ -105,6 +108,8 @@ class FCNAttention(nn.Module):
         """``(M, 3, H, W)`` -> keypoints ``(M, N, 2)``, maps ``(M, N, h, w)``, features
         ``(M, N, h, w)``."""
         check_divisible(image.shape[-2:], self.cfg.strides, "fcn_attention")
+        if self.frame is not None:
+            image = self.frame(image)
         coords, maps = spatial_softmax(self.key_fcn(image), self.cfg.temperature)
         return coords, maps, self.feat_fcn(image)
 

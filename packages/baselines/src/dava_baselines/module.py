@@ -55,7 +55,7 @@ class VanillaFCNModule(_BaselineModule):
         self.model_cfg = VanillaFCNConfig.from_dict(cfg)
         self.loss_config = VanillaLossConfig.from_dict(self.loss_cfg)
         size = self.hparams.get("image_size") or DEFAULT_IMAGE_SIZE
-        return VanillaFCN(self.model_cfg, self.joint_dim, size)
+        return VanillaFCN(self.model_cfg, self.joint_dim, size, frame=self.frame_centering())
 
 
 class FCNAttentionModule(_BaselineModule):
@@ -67,4 +67,4 @@ class FCNAttentionModule(_BaselineModule):
     def build_model(self, cfg: dict[str, Any]) -> nn.Module:
         self.model_cfg = FCNAttentionConfig.from_dict(cfg)
         self.loss_config = AttentionLossConfig.from_dict(self.loss_cfg)
-        return FCNAttention(self.model_cfg, self.joint_dim)
+        return FCNAttention(self.model_cfg, self.joint_dim, frame=self.frame_centering())

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
+from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
 from dava_core.models.plain_config import PlainConfig
 from torch import Tensor, nn
@@ -68,9 +69,11 @@ class VanillaFCN(nn.Module):
     """Conv encoder -> feature vector -> LSTM over [feature, joint] -> next joint + next image."""
 
     def __init__(self, cfg: VanillaFCNConfig, joint_dim: int,
-                 image_size: Sequence[int] = DEFAULT_IMAGE_SIZE) -> None:
+                 image_size: Sequence[int] = DEFAULT_IMAGE_SIZE,
+                 frame: FrameCentering | None = None) -> None:
         super().__init__()
         self.cfg, self.joint_dim = cfg, int(joint_dim)
+        self.frame = frame  # input-frame centering (dava_core.models.frame), or None
         self.image_size = (int(image_size[0]), int(image_size[1]))
         strides = [cfg.stride] * len(cfg.conv_filters)
         self.map_hw = check_divisible(self.image_size, strides, "vanilla_fcn")
@@ -101,6 +104,8 @@ class VanillaFCN(nn.Module):
     def encode(self, image: Tensor) -> Tensor:
         """``(N, 3, H, W)`` in [0, 1] -> ``(N, feat_dim)``."""
         self._check_image(image)
+        if self.frame is not None:
+            image = self.frame(image)
         return self.to_feat(self.encoder(image))
 
     def decode(self, h: Tensor, joint: Tensor) -> tuple[Tensor, Tensor]:

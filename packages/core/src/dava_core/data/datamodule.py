@@ -425,6 +425,17 @@ class DemoDataModule(L.LightningDataModule):
     def joint_dim(self) -> int:
         return self._require().joint_dim
 
+    def mean_frame(self) -> torch.Tensor:
+        """The mean of every frame of the training split (each episode once, however often
+        ``motion_repeat`` takes it), float32 ``(3, H, W)`` in [0, 1]."""
+        train = self._require().splits["train"]
+        total = np.zeros((*self.image_size, 3), np.float64)
+        count = 0
+        for ep in train:
+            total += ep.image.sum(axis=0, dtype=np.float64)
+            count += len(ep.image)
+        return torch.from_numpy((total / count / 255.0).astype(np.float32)).permute(2, 0, 1)
+
     @property
     def image_size(self) -> tuple[int, int]:
         return self._require().image_size

@@ -85,6 +85,9 @@ class DataConfig:
     num_workers: int = 0
     max_train_episodes: int | None = None  # None: all
     bucket_by_length: bool = False  # batches of equal-length episodes (no padding compute)
+    # > 0: every model's input frame minus the mean training frame, times this gain
+    # (dava_core.models.frame); 0: frames as they are, in [0, 1]
+    frame_gain: float = 0.0
     # each training episode of a motion k times per epoch (quick: picking 2)
     motion_repeat: MotionRepeatSettings = field(default_factory=MotionRepeatSettings)
     augment: AugmentSettings = field(default_factory=AugmentSettings)
@@ -278,6 +281,9 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
         raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
     _positive(t.attention_lr_scale, "trainer.attention_lr_scale")
     _positive(cfg.data.batch_size, "data.batch_size")
+    if not float(cfg.data.get("frame_gain", 0.0)) >= 0:
+        raise ConfigError(f"data.frame_gain must be >= 0 (0 = frames as they are), got "
+                          f"{cfg.data.frame_gain}")
     # the data module's own checks, their messages named as the Hydra keys (data.augment.*,
     # data.motion_repeat.*)
     from dava_core.data.datamodule import AugmentConfig, repeat_motions

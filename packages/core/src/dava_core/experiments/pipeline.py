@@ -30,6 +30,7 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
         model=model, loss=loss, lr=float(t.lr), lr_schedule=str(t.lr_schedule),
         lr_min_ratio=float(t.lr_min_ratio), attention_lr_scale=float(t.attention_lr_scale),
         batch_size=int(cfg.data.batch_size),
+        frame_gain=float(cfg.data.get("frame_gain", 0.0) or 0.0),
         augment=dict(cfg.data.augment),
         bucket_by_length=bool(cfg.data.bucket_by_length),
         motion_repeat={str(k): int(v) for k, v in dict(cfg.data.motion_repeat).items()},

@@ -22,7 +22,8 @@ class VisuomotorAttentionModule(SequenceLightningModule):
     def build_model(self, cfg: dict[str, Any]) -> nn.Module:
         self.model_cfg = ModelConfig.from_dict(cfg)
         self.loss_config = LossConfig.from_dict(self.loss_cfg)
-        return VisuomotorAttentionModel(self.model_cfg, self.joint_dim)
+        return VisuomotorAttentionModel(self.model_cfg, self.joint_dim,
+                                        frame=self.frame_centering())
 
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
         return self.model(images, joints)

@@ -26,8 +26,10 @@ metadata, the closed-loop policy - comes from the base)::
 Constructor arguments (all plain types: hparams must load with ``torch.load(weights_only=True)``):
 ``model_name`` (the registry name, filled in by ``build_module``), ``joint_dim``, ``model`` and
 ``loss`` config dicts, ``lr`` (Adam) and ``lr_schedule`` / ``lr_min_ratio``,
-``attention_lr_scale`` (the multiplier of ``lr`` for the parameters a model's
-``attention_parameters()`` returns, when it has that method),
+``frame_gain`` (> 0: the model's input frames minus the mean training frame, times this gain,
+:mod:`dava_core.models.frame`; 0: frames as they are), ``attention_lr_scale`` (the
+multiplier of ``lr`` for the parameters a model's ``attention_parameters()`` returns, when it
+has that method),
 ``normalizer`` (``Normalizer.to_dict()`` of the training
 split) and ``image_size`` ([H, W], informative). Subclasses read ``self.loss_cfg`` (a dict).
 
@@ -45,6 +47,7 @@ import torch
 from torch import Tensor, nn
 
 from dava_core.data.normalize import Normalizer
+from dava_core.models.frame import FrameCentering
 
 CHECKPOINT_FORMAT = 1
 LR_SCHEDULES = ("constant", "cosine")
@@ -66,8 +69,11 @@ class SequenceLightningModule(L.LightningModule):
         lr_schedule: str = "constant",
         lr_min_ratio: float = 0.01,
         attention_lr_scale: float = 1.0,
+        frame_gain: float = 0.0,
     ) -> None:
         super().__init__()
+        if not float(frame_gain) >= 0:
+            raise ValueError(f"frame_gain must be >= 0 (0 = frames as they are), got {frame_gain}")
         if not float(attention_lr_scale) > 0:
             raise ValueError(f"attention_lr_scale must be > 0, got {attention_lr_scale}")
         if lr_schedule not in LR_SCHEDULES:
@@ -86,6 +92,7 @@ class SequenceLightningModule(L.LightningModule):
             "lr_schedule": str(lr_schedule),
             "lr_min_ratio": float(lr_min_ratio),
             "attention_lr_scale": float(attention_lr_scale),
+            "frame_gain": float(frame_gain),
         })
         self.model_name = str(model_name)
         self.joint_dim = int(joint_dim)
@@ -96,6 +103,9 @@ class SequenceLightningModule(L.LightningModule):
             raise ValueError(f"normalizer has {self.normalizer.joint_dim} joints, "
                              f"joint_dim is {self.joint_dim}")
         self.model = self.build_model(dict(model or {}))
+        if float(frame_gain) > 0 and getattr(self.model, "frame", None) is None:
+            raise ValueError(f"model {self.model_name!r} does not take frame centering "
+                             "(its build_model ignores frame_centering()); set frame_gain=0")
 
     # ------------------------------------------------------------------ the contract
     def build_model(self, cfg: dict[str, Any]) -> nn.Module:
@@ -105,6 +115,25 @@ class SequenceLightningModule(L.LightningModule):
     def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         """Return ``{"loss": weighted total, "<term>": unweighted term, ...}`` for a batch."""
         raise NotImplementedError
+
+    def frame_centering(self) -> FrameCentering | None:
+        """The input-frame centering the ``frame_gain`` hparam asks for (None when 0), for
+        ``build_model`` to hand to its model (which applies it first thing in ``encode``)."""
+        gain = float(self.hparams.get("frame_gain", 0.0) or 0.0)
+        if gain == 0:
+            return None
+        size = self.hparams.get("image_size")
+        if not size:
+            raise ValueError("frame_gain > 0 needs image_size (the mean frame's size)")
+        return FrameCentering(size, gain)
+
+    def fit_frame_mean(self, mean: Tensor) -> None:
+        """Set the model's mean frame ``(3, H, W)`` in [0, 1] (from the training split)."""
+        frame = getattr(self.model, "frame", None)
+        if frame is None:
+            raise ValueError(f"model {self.model_name!r} was built without frame centering "
+                             "(frame_gain=0)")
+        frame.fit(mean)
 
     # ------------------------------------------------------------------ Lightning plumbing
     def _shared_step(self, batch: dict[str, Tensor], stage: str) -> Tensor:

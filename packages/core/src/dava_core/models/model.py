@@ -32,6 +32,7 @@ from torch import Tensor, nn
 
 from dava_core.models.attention import SpatialAttention
 from dava_core.models.encoder import FCN
+from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
 from dava_core.models.plain_config import PlainConfig
 from dava_core.models.predictor import LayeredPredictor, SinglePredictor, State
@@ -107,9 +108,11 @@ VARIANTS: dict[str, ModelConfig] = {
 class VisuomotorAttentionModel(nn.Module):
     """Encoder (FCN1, FCN2) + attention + query source + predictor, chosen by ``cfg``."""
 
-    def __init__(self, cfg: ModelConfig, joint_dim: int) -> None:
+    def __init__(self, cfg: ModelConfig, joint_dim: int,
+                 frame: FrameCentering | None = None) -> None:
         super().__init__()
         self.cfg, self.joint_dim = cfg, joint_dim
+        self.frame = frame  # input-frame centering (dava_core.models.frame), or None
         n = cfg.heads
         fcn = dict(hidden=cfg.fcn_hidden, kernel=cfg.kernel, stride=cfg.stride,
                    padding_mode=cfg.fcn_padding)
@@ -146,6 +149,8 @@ class VisuomotorAttentionModel(nn.Module):
         """FCN1/FCN2 over ``(..., 3, H, W)`` -> K ``(..., N, q, P)``, V ``(..., N, P, v)``."""
         lead = images.shape[:-3]
         flat = images.reshape(-1, *images.shape[-3:])
+        if self.frame is not None:
+            flat = self.frame(flat)
         k, v = self.fcn_key(flat), self.fcn_value(flat)
         if self.cfg.value_activation == "tanh":
             v = torch.tanh(v)

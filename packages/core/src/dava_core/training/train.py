@@ -36,6 +36,7 @@ def fit_model(
     lr_min_ratio: float = 0.01,
     attention_lr_scale: float = 1.0,
     batch_size: int = 5,
+    frame_gain: float = 0.0,
     joint_range: Sequence[float] = (0.1, 0.9),
     augment: dict[str, float | int] | None = None,
     bucket_by_length: bool = False,
@@ -57,6 +58,8 @@ def fit_model(
     ``out_dir/checkpoints``: ``last.ckpt`` (always, the primary result) plus the latest epoch.
     ``model`` / ``loss`` are the model's config dicts (e.g. ModelConfig / LossConfig fields for
     the attention family); ``accelerator="auto"`` picks CUDA when present, else CPU.
+    ``frame_gain`` > 0: the model's input frames minus the training split's mean frame, times
+    this gain (:mod:`dava_core.models.frame`).
     ``ckpt_path``: a checkpoint to resume from (Lightning restores weights, optimiser, epoch).
     Returns ``(path of last.ckpt, trainer)``; metrics are in ``trainer.callback_metrics``.
     """
@@ -69,7 +72,9 @@ def fit_model(
     module = build_module(model_name, joint_dim=dm.joint_dim, model=model, loss=loss, lr=lr,
                           normalizer=dm.normalizer.to_dict(), image_size=list(dm.image_size),
                           lr_schedule=lr_schedule, lr_min_ratio=lr_min_ratio,
-                          attention_lr_scale=attention_lr_scale)
+                          attention_lr_scale=attention_lr_scale, frame_gain=frame_gain)
+    if frame_gain > 0:  # the mean training frame; a resumed run's checkpoint holds the same one
+        module.fit_frame_mean(dm.mean_frame())
     ckpt_cb = ModelCheckpoint(dirpath=out / "checkpoints", filename="epoch{epoch:05d}",
                               auto_insert_metric_name=False, monitor=None, save_top_k=1,
                               save_last=True, every_n_epochs=checkpoint_every_n_epochs,

@@ -11,6 +11,7 @@ motion_repeat:         # each training episode of a motion k times per epoch (1 
   dragging: 1
   consecutive: 1
 bucket_by_length: true # batches of equal-length episodes: ~30% fewer recurrent steps per epoch
+frame_gain: 0.0        # > 0: model input = (frame - mean training frame) x gain (dava_core.models.frame)
 augment:               # training-time augmentation, 0 = off (dava_core.data.datamodule.AugmentConfig)
   brightness: 0.0      # max shift of a sequence's pixels ([0, 1] units)
   contrast: 0.0        # max relative contrast change about the sequence mean
