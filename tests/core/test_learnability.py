@@ -6,7 +6,7 @@ the mean guess is ~0.2; closest head 0.26 away): the check tells the two apart."
 import dava_core.models.family  # noqa: F401  (registers the variants)
 import pytest
 import torch
-from dava_core.training.learnability import blob_batch, blob_check
+from dava_core.training.learnability import blob_batch, blob_check, task_frame_check
 
 
 @pytest.mark.parametrize("variant", ["active_layered", "passive_layered", "active_single",
@@ -35,3 +35,19 @@ def test_blob_batch_target_is_the_blob_centre() -> None:
         rows, cols = torch.nonzero(img[i] > 0.8, as_tuple=True)
         centre = torch.stack([cols.float().mean() + 0.5, rows.float().mean() + 0.5]) / 64
         assert torch.allclose(centre, b["target"][i, 0], atol=1e-4)
+
+
+
+# The task's own frames (dava_core.training.learnability.task_frame_check): a bottle of a few
+# low-contrast pixels on the tan table, the arm in view, 72 distinct training frames. Measured
+# at 200 steps (held-out error / mean guess 0.089; closest head): on raw frames 0.047 (head
+# 0.16), with the frames centred on the mean training frame x 4 (the recipe's data.frame_gain)
+# 0.027 (head 0.07). The baselines: tests/baselines/test_learnability.py.
+RECIPE = {"query_norm": 3.16, "value_activation": "tanh"}  # recipe/shared/attention_family.yaml
+NO_ATT_TERMS = {"alpha_feat": 0.0, "alpha_coord": 0.0}
+
+
+def test_centred_frames_let_active_layered_read_the_bottle() -> None:
+    r = task_frame_check("active_layered", frame_gain=4.0, model=RECIPE, loss=NO_ATT_TERMS)
+    assert r.pos_err < 0.5 * r.mean_guess, f"error {r.pos_err:.3f}, guess {r.mean_guess:.3f}"
+    assert r.head_dist is not None and r.head_dist < 0.1, f"closest head {r.head_dist:.3f}"

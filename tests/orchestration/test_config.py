@@ -194,6 +194,7 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     ("data.augment.image_hold_at=middle",
      "data.augment.image_hold_at must be one of start, stages"),
     ("data.motion_repeat.picking=0", "data.motion_repeat.picking must be a whole number >= 1"),
+    ("data.frame_gain=-4", "data.frame_gain must be >= 0 (0 = frames as they are), got -4"),
 ])
 def test_bad_config_gives_its_message(override: str, message: str, tmp_path: Path) -> None:
     cfg = _compose("config", [override], tmp_path)

@@ -109,3 +109,91 @@ def blob_check(model_name: str, steps: int = 200, lr: float = 3e-3, blob: int = 
     err, dist, spread = _evaluate(module, torch.Generator().manual_seed(seed + 1), blob, batch,
                                   t, size=size)
     return BlobReport(err, dist, spread, steps)
+
+
+# ---------------------------------------------------------------------- the task's own frames
+@dataclass(frozen=True)
+class TaskFrameReport:
+    pos_err: float  # mean |predicted - true| bottle position on held-out frames (image units)
+    mean_guess: float  # the same for the training frames' mean position
+    head_dist: float | None  # closest head to the bottle, averaged over held-out frames
+    steps: int
+
+
+def task_frames(n_per_motion: int, seed: int, size: int = 64) -> tuple[Tensor, Tensor]:
+    """First frames of ``n_per_motion`` seeded layouts per motion, rendered by the simulator:
+    images uint8 ``(N, H, W, 3)`` and the bottle's image position ``(N, 2)`` in [0, 1]."""
+    import numpy as np
+    from dava_sim.env import ToolUseEnv
+    from dava_sim.layouts import MOTIONS, sample_test_layouts
+
+    images, uv = [], []
+    env = None
+    try:
+        for motion in MOTIONS:
+            for lay in sample_test_layouts(motion, n_per_motion, seed):
+                if env is None:
+                    env = ToolUseEnv(lay, image_size=(size, size))
+                obs = env.reset(lay)
+                images.append(obs.image.copy())
+                uv.append(env.project(env.privileged()["object"][None])[0])
+    finally:
+        if env is not None:
+            env.close()
+    return (torch.from_numpy(np.stack(images)),
+            torch.from_numpy(np.stack(uv).astype(np.float32)))
+
+
+def task_frame_check(model_name: str, steps: int = 200, lr: float = 3e-3,
+                     frame_gain: float = 0.0, seed: int = 0, batch: int = 8, t: int = 8,
+                     n_train: int = 24, n_test: int = 10,
+                     model: dict[str, Any] | None = None,
+                     loss: dict[str, Any] | None = None) -> TaskFrameReport:
+    """The blob check on the task's own frames: train ``model_name`` to output the bottle's
+    image position from the first frame of ``n_train`` layouts per motion (held over ``t``
+    steps; input joints a constant 0.5) for ``steps`` Adam steps, then measure on ``n_test``
+    other layouts per motion. Few distinct frames, a low-contrast bottle and the arm in view
+    make it harder than the blob: the limit the training data sets, in seconds.
+    ``frame_gain`` > 0 centres the frames on the training frames' mean
+    (:mod:`dava_core.models.frame`)."""
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    train_img, train_uv = task_frames(n_train, seed=10_000 + seed)
+    test_img, test_uv = task_frames(n_test, seed=20_000 + seed)
+    size = list(train_img.shape[1:3])
+    module = build_module(model_name, joint_dim=2, model=model, loss=loss, lr=lr,
+                          normalizer={"joint_min": [0.0, 0.0], "joint_max": [1.0, 1.0],
+                                      "joint_range": [0.0, 1.0]}, image_size=size,
+                          frame_gain=frame_gain)
+    if frame_gain > 0:
+        module.fit_frame_mean(train_img.double().mean(0).div(255).permute(2, 0, 1).float())
+
+    def sequences(img: Tensor, uv: Tensor) -> dict[str, Tensor]:
+        b = len(img)
+        frames = img.permute(0, 3, 1, 2).float().div(255)[:, None].expand(b, t, -1, -1, -1)
+        joint = torch.full((b, t, 2), 0.5)
+        mask = torch.ones(b, t, dtype=torch.bool)
+        return {"image": frames, "joint": joint, "joint_in": joint,
+                "target": uv[:, None].expand(b, t, 2).contiguous(), "mask": mask,
+                "neutral": torch.zeros_like(mask), "length": torch.full((b,), t)}
+
+    opt = torch.optim.Adam(module.parameters(), lr=lr)
+    module.train()
+    for _ in range(steps):
+        idx = torch.randint(0, len(train_img), (batch,), generator=gen)
+        losses = module.compute_losses(sequences(train_img[idx], train_uv[idx]))
+        opt.zero_grad()
+        losses["loss"].backward()
+        opt.step()
+    module.eval()
+    with torch.no_grad():
+        b = sequences(test_img, test_uv)
+        out = module.model(b["image"], b["joint_in"])
+    k = max(1, t // 2)  # the last half of the steps, as the blob check
+    err = float((out["joint"][:, -k:] - b["target"][:, -k:]).abs().mean())
+    guess = float((test_uv - train_uv.mean(0)).abs().mean())
+    dist = None
+    if "coords" in out:
+        c = out["coords"][:, -k:]  # (B, k, N, 2)
+        dist = float((c - b["target"][:, -k:, None, :]).norm(dim=-1).min(-1).values.mean())
+    return TaskFrameReport(err, guess, dist, steps)
