@@ -7,8 +7,14 @@ asserts nothing.
 Per model: position error (image units; predicting the mean ~0.2), distance of the closest
 attention head to the blob, mean distance between heads (0 = identical heads), seconds.
 
+With ``--task``: the task-frame check instead (``task_frame_check``: the bottle's image position
+read from the simulator's first frames, 24 training layouts per motion, 10 held out), every
+model at its quick-recipe settings on raw frames and on frames centred at the recipe's
+``data.frame_gain``. Per model: held-out error, the mean guess's error, closest head, seconds.
+
 Usage: .venv/bin/python benchmarks/bench_learnability.py [--steps 200] [--blob 4] [--threads 1]
        [--size 64] [--models active_layered,fcn_attention]   (128x128 frames: --size 128 --blob 8)
+       .venv/bin/python benchmarks/bench_learnability.py --task [--models ...]
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import dava_core.models.family  # noqa: F401  (registers the four variants)
 import torch
 from dava_core.experiments.config import module_kwargs
 from dava_core.experiments.tune.trial_config import compose
-from dava_core.training.learnability import blob_check
+from dava_core.training.learnability import blob_check, task_frame_check
 
 FAMILY = ("active_layered", "active_single", "passive_layered", "passive_single")
 PAPER_PRINTED = {"attention_temperature": None, "query_init_std": 0.0}
@@ -36,6 +42,29 @@ def recipe_settings(name: str) -> tuple[dict[str, Any], dict[str, Any]]:
     with tempfile.TemporaryDirectory() as out:
         cfg = compose(["experiment=quick", f"model={name}"], Path(out))
     return module_kwargs(cfg.model)
+
+
+def recipe_frame_gain() -> float:
+    with tempfile.TemporaryDirectory() as out:
+        cfg = compose(["experiment=quick", "model=active_layered"], Path(out))
+    return float(cfg.data.frame_gain)
+
+
+def task_table(steps: int, only: set[str]) -> None:
+    gain = recipe_frame_gain()
+    print(f"task-frame check: {steps} Adam steps (lr 3e-3), batch 8 x T 8, the bottle's image "
+          f"position from the first frame (quick-recipe model settings)")
+    print(f"{'model':<18} {'frames':<22} {'pos_err':>8} {'guess':>6} {'head_dist':>9} {'s':>6}")
+    for name in (*FAMILY, "fcn_attention", "vanilla_fcn"):
+        if only and name not in only:
+            continue
+        model, loss = recipe_settings(name)
+        for label, g in (("raw", 0.0), (f"centred x {gain:g}", gain)):
+            t0 = time.perf_counter()
+            r = task_frame_check(name, steps=steps, frame_gain=g, model=model, loss=loss)
+            hd = f"{r.head_dist:.3f}" if r.head_dist is not None else "-"
+            print(f"{name:<18} {label:<22} {r.pos_err:8.3f} {r.mean_guess:6.3f} {hd:>9} "
+                  f"{time.perf_counter() - t0:6.1f}", flush=True)
 
 
 # (model, settings label, model keys, loss keys)
@@ -56,11 +85,15 @@ def main() -> None:
     p.add_argument("--size", type=int, default=64, help="frame side in pixels")
     p.add_argument("--models", default="", help="comma-separated model names (default: all)")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--task", action="store_true", help="the task-frame check instead")
     a = p.parse_args()
     only, known = {m for m in a.models.split(",") if m}, {name for name, *_ in CASES}
     if only - known:
         p.error(f"unknown model(s) {sorted(only - known)}; known: {', '.join(sorted(known))}")
     torch.set_num_threads(a.threads)
+    if a.task:
+        task_table(a.steps, only)
+        return
     print(f"blob check: {a.steps} Adam steps (lr 3e-3), batch 8 x T 8, "
           f"{a.blob}x{a.blob}-pixel blob on {a.size}x{a.size} frames")
     print(f"{'model':<18} {'settings':<34} {'pos_err':>8} {'head_dist':>9} {'spread':>7} "

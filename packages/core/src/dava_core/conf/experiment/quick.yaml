@@ -7,9 +7,11 @@
 # augmentation, input-joint noise 0.01, joint dropout 0.7 (a sequence's input joints held at its
 # first frame: the motion must be read from the image), image hold 0.5 over 1..10 steps (a
 # sequence's input images held at its first frame: the start must be chosen from it; not for
-# FCN Attention, recipe/quick/fcn_attention.yaml), tail
-# hold 12 (every training sequence continued 12 steps at its final rest: the closed loop runs
-# past the demonstration's end), and for the attention family the
+# FCN Attention, recipe/quick/fcn_attention.yaml), the model's input frames centred on the
+# mean training frame x 4 (data.frame_gain; on raw frames no model reads where the bottle is:
+# the task-frame check, docs/models.md), tail hold 12 (every training sequence continued 12
+# steps at its final rest: the closed loop runs past the demonstration's end), and for the
+# attention family the
 # queries at a fixed norm, tanh feature values and no bi-directional attention terms
 # (recipe/shared/attention_family.yaml). The closed-loop success curve every 50 epochs (10
 # trials per motion at validation layouts), the attention probe every 10. 100 epochs are a time
@@ -18,6 +20,7 @@ preset: quick
 data:
   name: quick   # data/quick.h5, written by `make collect` (and `make table`)
   batch_size: 5
+  frame_gain: 4.0  # model input = (frame - mean training frame) x 4 (dava_core.models.frame)
   motion_repeat:
     picking: 3  # picking's start is the minority choice (dragging and consecutive fetch the tool)
   augment:
