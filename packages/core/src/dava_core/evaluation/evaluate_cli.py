@@ -5,6 +5,7 @@
     dava-eval --checkpoint outputs/.../checkpoints/last.ckpt --out eval/run0
     dava-eval --run-id 3f2a...          # downloads the run's last.ckpt from MLflow
     dava-eval --expert --out eval/expert                       # the reference column
+    dava-eval --mean-plan data/quick.h5 --out eval/mean_plan   # the blind reference
     dava-eval --checkpoint last.ckpt --layouts held_out.yaml --motions dragging
     dava-eval --checkpoint last.ckpt --layouts rake.yaml   # written by dava-layouts --motion M:
                                                            # evaluated for M only
@@ -138,6 +139,9 @@ def _build_parser() -> argparse.ArgumentParser:
     src.add_argument("--checkpoint", type=Path, help="Lightning checkpoint (.ckpt) of a model")
     src.add_argument("--run-id", help="MLflow run whose checkpoint to evaluate")
     src.add_argument("--expert", action="store_true", help="evaluate the scripted expert")
+    src.add_argument("--mean-plan", type=Path, metavar="DATASET",
+                     help="the blind reference: each motion's mean training command sequence "
+                          "of DATASET (.h5), replayed open loop")
     p.add_argument("--artifact-path", help="checkpoint path inside the run (default: last.ckpt)")
     p.add_argument("--tracking-uri", help="MLflow store (default: the repo's sqlite file)")
     p.add_argument("--layouts", nargs="+", metavar="[MOTION=]FILE",
@@ -179,6 +183,14 @@ def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, in
     if args.expert:
         from dava_core.evaluation.expert_policy import ExpertPolicy
         return ExpertPolicy(), (64, 64)
+    if args.mean_plan is not None:
+        from dava_sim.dataset import DatasetError
+
+        from dava_core.evaluation.mean_plan import MeanPlanPolicy
+        try:
+            return MeanPlanPolicy.from_dataset(args.mean_plan), (64, 64)
+        except DatasetError as exc:
+            raise EvalInputError(str(exc)) from None
     from dava_core.evaluation.policy import load_policy
     if args.threads:
         import torch
@@ -204,6 +216,11 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
     horizons = _horizons(args.horizon, motions)
     with tempfile.TemporaryDirectory(prefix="dava-eval-") as tmp:
         policy, image_size = _load_model(args, Path(tmp))
+    plans = getattr(policy, "plans", None)  # the mean-plan reference: every motion's plan
+    if plans is not None and [m for m in motions if m not in plans]:
+        raise EvalInputError(f"--mean-plan {args.mean_plan}: no training episodes of "
+                             f"{[m for m in motions if m not in plans]}; evaluate --motions "
+                             f"{' '.join(m for m in motions if m in plans) or '...'}")
     return run_protocol(policy, args.seed, n_trials=args.trials, motions=motions,
                         layouts=layouts, horizons=horizons, batch_size=args.batch_size,
                         out_dir=args.out, videos_per_motion=args.videos,

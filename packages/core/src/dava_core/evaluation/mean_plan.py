@@ -1,0 +1,74 @@
+"""The blind reference: each motion's mean training command sequence, replayed open loop.
+
+It sees no image and no joint; the evaluator tells it the motion (which a model must choose
+from the image). Its success says how much of a motion the layout's variation leaves to
+vision: where a trained model scores below it, the model's reach is worse than ignoring where
+the bottle and the tool stand. Measured on the quick dataset (docs/models.md, "Where the search
+stands"): 15/16/14 of 30 on the Table I layouts, more than any model trained on raw frames.
+
+    dava-eval --mean-plan data/quick.h5 --out eval/mean_plan
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from dava_sim.dataset import read_dataset
+from dava_sim.env import ToolUseEnv
+
+JOINT_DIM = 8
+
+
+def mean_plans(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """``{motion: (T, 8) float32}``: the per-step mean of the training split's commands
+    (``action``) per motion; a shorter episode counts as holding its last command."""
+    data = read_dataset(path, splits=("train",))
+    by_motion: dict[str, list[np.ndarray]] = {}
+    for ep in data.splits.get("train", []):
+        by_motion.setdefault(ep.motion, []).append(ep.action)
+    plans = {}
+    for motion, actions in by_motion.items():
+        t = max(len(a) for a in actions)
+        padded = [np.concatenate([a, np.repeat(a[-1:], t - len(a), 0)]) for a in actions]
+        plans[motion] = np.mean(np.stack(padded), axis=0).astype(np.float32)
+    return plans
+
+
+class MeanPlanPolicy:
+    """Replays ``plans[motion]`` step by step (the last command held past its end)."""
+
+    needs_images = False  # the evaluator may skip rendering the model images
+    joint_dim = JOINT_DIM
+
+    def __init__(self, plans: Mapping[str, np.ndarray], source: str = "the plans") -> None:
+        for motion, plan in plans.items():
+            if plan.ndim != 2 or plan.shape[1] != JOINT_DIM:
+                raise ValueError(f"plan for {motion} has shape {plan.shape}, expected (T, 8)")
+        self.plans = dict(plans)
+        self.source = source
+        self._plan: np.ndarray | None = None
+        self._t = 0
+
+    @classmethod
+    def from_dataset(cls, path: str | os.PathLike[str]) -> MeanPlanPolicy:
+        return cls(mean_plans(path), source=f"dataset {path}")
+
+    def bind(self, envs: Sequence[ToolUseEnv], motion: str) -> None:
+        if motion not in self.plans:
+            raise ValueError(f"{self.source} has no training episodes of {motion}; evaluate "
+                             f"--motions {' '.join(sorted(self.plans))}")
+        self._plan = self.plans[motion]
+
+    def reset(self, batch_size: int) -> None:
+        self._t = 0
+
+    def step(self, image: np.ndarray,
+             joint: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """image (unused), joint (B, 8) (unused but for the batch size) -> (B, 8) commands."""
+        if self._plan is None:
+            raise RuntimeError("MeanPlanPolicy.step before bind(): the evaluator binds it")
+        cmd = self._plan[min(self._t, len(self._plan) - 1)]
+        self._t += 1
+        return np.repeat(cmd[None], joint.shape[0], axis=0), {}
