@@ -216,11 +216,12 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
     horizons = _horizons(args.horizon, motions)
     with tempfile.TemporaryDirectory(prefix="dava-eval-") as tmp:
         policy, image_size = _load_model(args, Path(tmp))
-    plans = getattr(policy, "plans", None)  # the mean-plan reference: every motion's plan
-    if plans is not None and [m for m in motions if m not in plans]:
-        raise EvalInputError(f"--mean-plan {args.mean_plan}: no training episodes of "
-                             f"{[m for m in motions if m not in plans]}; evaluate --motions "
-                             f"{' '.join(m for m in motions if m in plans) or '...'}")
+    if args.mean_plan is not None:  # every asked motion needs its plan, before any trial
+        missing = [m for m in motions if m not in policy.plans]
+        if missing:
+            raise EvalInputError(f"--mean-plan {args.mean_plan}: no training episodes of "
+                                 f"{missing}; evaluate --motions "
+                                 f"{' '.join(m for m in motions if m in policy.plans) or '...'}")
     return run_protocol(policy, args.seed, n_trials=args.trials, motions=motions,
                         layouts=layouts, horizons=horizons, batch_size=args.batch_size,
                         out_dir=args.out, videos_per_motion=args.videos,
