@@ -61,6 +61,19 @@ def blob_batch(gen: torch.Generator, batch: int = 16, t: int = 8, size: int = 64
             "length": torch.full((batch,), t, dtype=torch.int64)}
 
 
+def _position_errors(out: dict[str, Tensor], target: Tensor, t: int
+                     ) -> tuple[Tensor, Tensor | None]:
+    """Over the last half of ``t`` steps (the model has seen the frame a few times): mean
+    |predicted - true| position, and the closest head's mean distance to the target (None for
+    a model without ``coords``). ``target`` (B, T, 2) in image units."""
+    k = max(1, t // 2)
+    err = (out["joint"][:, -k:] - target[:, -k:]).abs().mean()
+    if "coords" not in out:
+        return err, None
+    c = out["coords"][:, -k:]  # (B, k, N, 2)
+    return err, (c - target[:, -k:, None, :]).norm(dim=-1).min(-1).values.mean()
+
+
 def _evaluate(module: Any, gen: torch.Generator, blob: int, batch: int, t: int,
               batches: int = 2, size: int = 64) -> tuple[float, float | None, float | None]:
     errs, dists, spreads = [], [], []
@@ -70,12 +83,13 @@ def _evaluate(module: Any, gen: torch.Generator, blob: int, batch: int, t: int,
             b = blob_batch(gen, batch=batch, t=t, size=size, blob=blob)
             out = module.model(b["image"], b["joint_in"])
             # the last half of the steps: the model has seen the frame a few times
+            err, dist = _position_errors(out, b["target"], t)
+            errs.append(err)
+            if dist is not None:
+                dists.append(dist)
             k = max(1, t // 2)
-            errs.append((out["joint"][:, -k:] - b["target"][:, -k:]).abs().mean())
             if "coords" in out:
                 c = out["coords"][:, -k:]  # (B, k, N, 2)
-                d = (c - b["target"][:, -k:, None, :]).norm(dim=-1)  # (B, k, N)
-                dists.append(d.min(-1).values.mean())
                 n = c.shape[-2]
                 pair = (c[..., :, None, :] - c[..., None, :, :]).norm(dim=-1)
                 spreads.append(pair.sum((-1, -2)).mean() / max(n * (n - 1), 1))
@@ -189,11 +203,8 @@ def task_frame_check(model_name: str, steps: int = 200, lr: float = 3e-3,
     with torch.no_grad():
         b = sequences(test_img, test_uv)
         out = module.model(b["image"], b["joint_in"])
-    k = max(1, t // 2)  # the last half of the steps, as the blob check
-    err = float((out["joint"][:, -k:] - b["target"][:, -k:]).abs().mean())
+    err_t, dist_t = _position_errors(out, b["target"], t)
+    err = float(err_t)
     guess = float((test_uv - train_uv.mean(0)).abs().mean())
-    dist = None
-    if "coords" in out:
-        c = out["coords"][:, -k:]  # (B, k, N, 2)
-        dist = float((c - b["target"][:, -k:, None, :]).norm(dim=-1).min(-1).values.mean())
+    dist = float(dist_t) if dist_t is not None else None
     return TaskFrameReport(err, guess, dist, steps)
