@@ -1,4 +1,5 @@
-# Table I: the six models x seeds, plus the scripted expert (evaluation only, same trials), as
+# Table I: the six models x seeds, plus the scripted expert and the blind mean plan (evaluation
+# only, the same trials), as
 # one Hydra multirun, jobs in parallel through joblib.
 #   dava-train --multirun --config-dir sweeps --config-name table1                 # quick, 3 seeds
 #   dava-train --multirun --config-dir sweeps --config-name table1 seed=0          # make table
@@ -25,5 +26,5 @@ hydra:
     n_jobs: 2
   sweeper:
     params:
-      model: active_layered,vanilla_fcn,fcn_attention,active_single,passive_layered,passive_single,expert
+      model: active_layered,vanilla_fcn,fcn_attention,active_single,passive_layered,passive_single,expert,mean_plan
       seed: 0,1,2

@@ -109,7 +109,7 @@ def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
     dc.validate(cfg, check_dataset=False)
 
 
-@pytest.mark.parametrize("model", [m for m in dc.MODELS if m != dc.EXPERT])
+@pytest.mark.parametrize("model", [m for m in dc.MODELS if m not in dc.REFERENCES])
 def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Path) -> None:
     """The yaml keys are the modules' own field names: every key reaches the module."""
     from dava_core.models.registry import build_module

@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 from dava_sim.dataset import read_dataset
 from dava_sim.env import ToolUseEnv
 
 JOINT_DIM = 8
+PLAN_FILE = "mean_plan.npz"  # the artifact name of a mean-plan cell's plans (``plans/``)
 
 
 def mean_plans(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
@@ -54,6 +56,19 @@ class MeanPlanPolicy:
     @classmethod
     def from_dataset(cls, path: str | os.PathLike[str]) -> MeanPlanPolicy:
         return cls(mean_plans(path), source=f"dataset {path}")
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the plans to ``path`` (.npz, one (T, 8) array per motion); returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **self.plans)  # type: ignore[arg-type]  # numpy stubs: **kwds as bool
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> MeanPlanPolicy:
+        """The plans :meth:`save` wrote (a mean-plan cell's ``plans/mean_plan.npz``)."""
+        with np.load(path) as f:
+            return cls({k: f[k].astype(np.float32) for k in f.files}, source=f"plans {path}")
 
     def bind(self, envs: Sequence[ToolUseEnv], motion: str) -> None:
         if motion not in self.plans:

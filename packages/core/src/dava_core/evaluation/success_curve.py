@@ -1,8 +1,9 @@
 """The closed-loop success curve: a small rollout evaluation every K training epochs.
 
 Losses say little about whether a model can do the task; this callback runs the model being
-trained closed loop on a few *validation* layouts per motion (those of the dataset's val split,
-``dava_sim.collect.val_layout_seed``; never the evaluation's test layouts) and logs, at
+trained closed loop on the first few layouts per motion of the *selection* set
+(:mod:`dava_core.evaluation.layout_sets`: the sampler of the dataset's val split; never the
+test layouts) and logs, at
 step = epoch, into the run's logger::
 
     val_success/<motion>/rate     successes / trials at this epoch
@@ -19,8 +20,9 @@ from typing import Any
 
 import lightning as L
 import torch
-from dava_sim.collect import val_layout_seed
-from dava_sim.layouts import MOTIONS, sample_test_layouts
+from dava_sim.layouts import MOTIONS
+
+from dava_core.evaluation.layout_sets import selection_layouts
 
 METRIC_PREFIX = "val_success"
 
@@ -31,7 +33,7 @@ def success_curve_metric(motion: str, kind: str = "rate") -> str:
 
 class SuccessCurveCallback(L.Callback):
     """Every ``every_n_epochs`` epochs (and after the last), evaluate the model closed loop on
-    ``trials_per_motion`` validation layouts per motion and log the success rates.
+    the first ``trials_per_motion`` selection layouts per motion and log the success rates.
 
     ``horizon_margin``: as the evaluation's (rollout steps = margin x demonstration length).
     """
@@ -48,8 +50,7 @@ class SuccessCurveCallback(L.Callback):
         self.every = int(every_n_epochs)
         self.trials = int(trials_per_motion)
         self.motions = list(motions)
-        self.layouts = {m: sample_test_layouts(m, self.trials, seed=val_layout_seed(
-            collection_seed, m)) for m in self.motions}
+        self.layouts = selection_layouts(collection_seed, self.trials, self.motions)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.horizon_margin = float(horizon_margin)
         self.history: list[dict[str, float]] = []

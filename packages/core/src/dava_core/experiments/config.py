@@ -18,7 +18,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from dava_core.experiments.tracking import repo_root
+from dava_core.experiments.tracking import EXPERT, MEAN_PLAN, repo_root
 
 CONF_MODULE = "dava_core.conf"
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
@@ -33,13 +33,18 @@ MODELS: dict[str, tuple[str | None, str | None]] = {
     "vanilla_fcn": (None, None),
     "fcn_attention": (None, None),
     "expert": (None, None),  # the scripted expert: a cell that only evaluates
+    "mean_plan": (None, None),  # the blind reference: a cell that only evaluates
 }
-EXPERT = "expert"
+
+# Reference cells: evaluated on the same trials as the models, never trained. The expert plans
+# from the simulator state; the mean plan replays each motion's mean training command sequence
+# open loop (dava_core.evaluation.mean_plan): a model counts as seeing only where it beats it.
+REFERENCES: tuple[str, ...] = (EXPERT, MEAN_PLAN)
 # Column order of the paper's Table I.
 TABLE_MODELS: tuple[str, ...] = ("active_layered", "vanilla_fcn", "fcn_attention",
                                  "active_single", "passive_layered", "passive_single")
-# The cells of the Table I sweep: the six models, then the expert reference column.
-SWEEP_MODELS: tuple[str, ...] = (*TABLE_MODELS, EXPERT)
+# The cells of the Table I sweep: the six models, then the two reference columns.
+SWEEP_MODELS: tuple[str, ...] = (*TABLE_MODELS, *REFERENCES)
 PRESETS: tuple[str, ...] = ("smoke", "quick", "cpu", "paper")
 
 
@@ -172,8 +177,11 @@ class EvalConfig:
 
     motions: list[str] = field(default_factory=lambda: ["picking", "dragging", "consecutive"])
     trials_per_motion: int = 30
-    layouts: str | None = None  # a layout-set file; None: the simulator's seeded test layouts
-    seed: int = 1000
+    layouts: str | None = None  # a layout-set file; None: the seeded layouts of layout_set
+    # test: the committed tables only; selection: where levers, recipes and checkpoints are
+    # chosen (dava_core.evaluation.layout_sets, seeded by the dataset's validation seeds)
+    layout_set: str = "test"
+    seed: int = 1000  # the test set's seed
     horizon_margin: float = 1.2  # rollout steps = margin x demonstration length
     record_videos: int = 2  # videos per motion, with attention overlays
     batch_size: int = 30  # trials advanced together (one batched policy.step per control step)
@@ -195,6 +203,9 @@ class TrackingConfig:
     check_timeout_s: float = 3.0
     skip_finished: bool = True
     resume: bool = True
+    # the lever a run measures (tag dava.lever), for the lever table (dava-report --levers);
+    # a label, not part of the cell's identity
+    lever: str | None = None
 
 
 @dataclass
@@ -322,6 +333,16 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     if cfg.eval.checkpoint != "last":
         raise ConfigError(f"eval.checkpoint={cfg.eval.checkpoint!r}: only 'last' is evaluated "
                           "(DESIGN: the primary number is the last checkpoint, never the best)")
+    from dava_core.evaluation.layout_sets import LAYOUT_SETS
+
+    if cfg.eval.layout_set not in LAYOUT_SETS:
+        raise ConfigError(f"eval.layout_set={cfg.eval.layout_set!r}: valid: "
+                          f"{', '.join(LAYOUT_SETS)} (selection: choose levers there; test: the "
+                          "committed tables)")
+    if cfg.eval.layouts is not None and cfg.eval.layout_set != "test":
+        raise ConfigError(f"eval.layouts={cfg.eval.layouts} and eval.layout_set="
+                          f"{cfg.eval.layout_set}: a layout file replaces the seeded sets; give "
+                          "one of them")
     if cfg.eval.layouts is not None and not Path(cfg.eval.layouts).is_file():
         raise ConfigError(f"eval.layouts file {cfg.eval.layouts} does not exist; give a layout "
                           "set (.yaml/.json) or null for the seeded test layouts")
@@ -329,6 +350,11 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
         _positive(cfg.torch_threads, "torch_threads")
     if check_dataset and m.name != EXPERT:  # the expert plans from the simulator state
         check_dataset_matches(cfg)
+    elif check_dataset and cfg.eval.layout_set == "selection" and not Path(
+            cfg.data.path).is_file():
+        raise ConfigError(f"eval.layout_set=selection is seeded by the dataset's collection "
+                          f"seed, and dataset file {cfg.data.path} (data.path) does not exist; "
+                          "create it with `make collect` or point data.path at it")
 
 
 _FAMILY_CONFIGS = ("dava_core.models.model:ModelConfig", "dava_core.models.loss:LossConfig")
@@ -336,8 +362,8 @@ _FAMILY_CONFIGS = ("dava_core.models.model:ModelConfig", "dava_core.models.loss:
 
 def config_classes(name: str) -> tuple[type, type] | None:
     """The (network, loss) config dataclasses behind model ``name``'s ``model=`` and
-    ``loss=`` dicts; None for the expert (no keys)."""
-    if name == EXPERT:
+    ``loss=`` dicts; None for the reference cells (no keys)."""
+    if name in REFERENCES:
         return None
     if MODELS.get(name, (None, None))[0] is not None:  # the attention family: one module
         import importlib

@@ -59,25 +59,38 @@ def success_curve_callbacks(cfg: Any) -> list[Any]:
     e = cfg.eval
     if not int(e.curve_every_n_epochs):
         return []
-    from dava_sim.dataset import read_attrs
-
     from dava_core.evaluation.success_curve import SuccessCurveCallback
 
-    seed = int(read_attrs(cfg.data.path).get("seed", 0))  # the val split's layout seeds
     return [SuccessCurveCallback(int(e.curve_every_n_epochs), int(e.curve_trials_per_motion),
-                                 list(e.motions), collection_seed=seed,
+                                 list(e.motions), collection_seed=collection_seed(cfg),
                                  image_size=(int(cfg.data.image_height),
                                              int(cfg.data.image_width)),
                                  horizon_margin=float(e.horizon_margin))]
 
 
+def collection_seed(cfg: Any) -> int:
+    """The collection seed of ``cfg.data.path``: it seeds the selection layouts (the val
+    split's sampler, :mod:`dava_core.evaluation.layout_sets`)."""
+    from dava_sim.dataset import read_attrs
+
+    return int(read_attrs(cfg.data.path).get("seed", 0))
+
+
 def policy_from_config(cfg: Any, ckpt: Path | None) -> tuple[Any, tuple[int, int]]:
     """The policy to evaluate and the model image size (H, W): the checkpoint's model on the
-    trainer's device, or the scripted expert when ``ckpt`` is None."""
+    trainer's device, or, when ``ckpt`` is None, the reference cell ``cfg.model.name`` (the
+    scripted expert, or the mean plan of ``cfg.data.path``)."""
     if ckpt is None:
+        size = (int(cfg.data.image_height), int(cfg.data.image_width))
+        if str(cfg.model.name) == dc.MEAN_PLAN:
+            from dava_core.evaluation.mean_plan import MeanPlanPolicy
+
+            return MeanPlanPolicy.from_dataset(cfg.data.path), size
+        if str(cfg.model.name) != dc.EXPERT:
+            raise ValueError(f"model {cfg.model.name!r} is trained: give its checkpoint")
         from dava_core.evaluation.expert_policy import ExpertPolicy
 
-        return ExpertPolicy(), (int(cfg.data.image_height), int(cfg.data.image_width))
+        return ExpertPolicy(), size
     import torch
 
     from dava_core.evaluation.policy import load_policy
@@ -92,9 +105,10 @@ def policy_from_config(cfg: Any, ckpt: Path | None) -> tuple[Any, tuple[int, int
 
 def evaluate_from_config(cfg: Any, policy: Any, image_size: tuple[int, int], out_dir: Path,
                          *, videos: int, progress: bool = False) -> Any:
-    """The ``cfg.eval`` protocol (seeded untrained layouts, or ``eval.layouts`` files) for
-    ``policy``; writes trials.csv / metrics.json (and ``videos`` MP4s per motion) to
+    """The ``cfg.eval`` protocol (the seeded layouts of ``eval.layout_set``, or ``eval.layouts``
+    files) for ``policy``; writes trials.csv / metrics.json (and ``videos`` MP4s per motion) to
     ``out_dir``. Returns the :class:`dava_core.evaluation.rollout.EvalResult`."""
+    from dava_core.evaluation.layout_sets import layout_set
     from dava_core.evaluation.rollout import default_horizon, run_protocol
 
     e = cfg.eval
@@ -104,6 +118,9 @@ def evaluate_from_config(cfg: Any, policy: Any, image_size: tuple[int, int], out
         from dava_core.evaluation.evaluate_cli import parse_layout_specs
 
         layouts, motions = parse_layout_specs([str(e.layouts)], motions)
+    elif str(e.layout_set) != "test":
+        layouts = layout_set(str(e.layout_set), int(e.trials_per_motion), motions,
+                             eval_seed=int(e.seed), collection_seed=collection_seed(cfg))
     horizons = {m: default_horizon(m, float(e.horizon_margin)) for m in motions}
     return run_protocol(policy, int(e.seed), n_trials=int(e.trials_per_motion), motions=motions,
                         layouts=layouts, horizons=horizons, batch_size=int(e.batch_size),

@@ -1,13 +1,21 @@
 """The Table I report: an MLflow experiment's runs -> ``reports/<experiment>/success_rates.*``.
 
 Per (motion, model) cell: k/n of every seed, the mean +- std of k across seeds and the Wilson
-95% interval of the pooled rate. Only FINISHED runs with success metrics count; of several
-FINISHED runs of one (model, seed) the newest is used. Every other run is listed as excluded.
+95% interval of the pooled rate. Only FINISHED runs with success metrics, evaluated on the
+report's layout set (``--layout-set``, default ``test``), count; of several FINISHED runs of one
+(model, seed) the newest is used. Every other run is listed as excluded.
+
+Every model cell also says what it beats (``comparisons.csv`` and the report's "What each cell
+beats"): a one-sided Fisher exact test (``scipy.stats.fisher_exact``) of its counts pooled over
+seeds against the blind reference (the mean plan, :mod:`dava_core.evaluation.mean_plan`; one
+seed's trials, since it replays the same plan at every seed) and against Active+Layered, with
+the difference of the rates and its 95% Newcombe (hybrid Wilson) interval.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as dt
 import math
 import statistics
@@ -29,7 +37,11 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("passive_layered", "Passive+Layered"),
     ("passive_single", "Passive+Single"),
     (tr.EXPERT, "Expert"),
+    (tr.MEAN_PLAN, "Blind (mean plan)"),
 )
+REFERENCES: tuple[str, ...] = (tr.EXPERT, tr.MEAN_PLAN)  # evaluated, never trained
+PROPOSED = "active_layered"  # the paper's model: every other is compared with it
+ALPHA = 0.05  # the comparisons' significance level (one-sided)
 ROWS: tuple[tuple[str, str], ...] = (
     ("picking", "Picking (close object)"),
     ("dragging", "Dragging (distant object)"),
@@ -132,6 +144,8 @@ def load_runs(client: MlflowClient, experiment: str) -> pd.DataFrame:
                 "commit": t.get(tr.TAG_GIT_COMMIT, ""),
                 "dirty": t.get(tr.TAG_GIT_DIRTY, "") == "true",
                 "error": t.get(tr.TAG_ERROR, ""),
+                # runs from before the tag existed were evaluated on the test layouts
+                "layout_set": t.get(tr.TAG_LAYOUT_SET, "test"),
                 **run.data.metrics,
             })
         token = page.token
@@ -151,13 +165,19 @@ def _has_success(row: pd.Series) -> bool:
     )
 
 
-def select_runs(runs: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Split runs into those the table uses and the excluded ones (with a ``reason``)."""
+def select_runs(runs: pd.DataFrame, layout_set: str = "test"
+                ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Split runs into those the table uses and the excluded ones (with a ``reason``): only
+    runs evaluated on ``layout_set`` are used."""
     known = {m for m, _ in COLUMNS}
     reasons: dict[str, str] = {}
-    for _, r in runs.iterrows():
+    sets = runs["layout_set"] if "layout_set" in runs else pd.Series("test", index=runs.index)
+    for (_, r), evaluated_on in zip(runs.iterrows(), sets, strict=True):
         if r["status"] != "FINISHED":
             reasons[r["run_id"]] = f"status {r['status']}"
+        elif evaluated_on != layout_set:
+            reasons[r["run_id"]] = (f"evaluated on the {evaluated_on} layouts, not the "
+                                    f"{layout_set} layouts this report shows")
         elif r["model"] not in known:
             reasons[r["run_id"]] = f"unknown model {r['model']!r}"
         elif not _has_success(r):
@@ -211,6 +231,103 @@ def per_seed_frame(used: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+# --- comparisons ------------------------------------------------------------------------------
+
+
+def one_sided_p(k1: int, n1: int, k2: int, n2: int) -> float:
+    """P-value of "rate 1 > rate 2": one-sided Fisher exact test on the 2x2 table of counts."""
+    from scipy.stats import fisher_exact
+
+    return float(fisher_exact([[k1, n1 - k1], [k2, n2 - k2]], alternative="greater").pvalue)
+
+
+def newcombe_interval(k1: int, n1: int, k2: int, n2: int, z: float = Z95
+                      ) -> tuple[float, float]:
+    """95% interval of rate 1 - rate 2 (Newcombe's hybrid score method, from the two Wilson
+    intervals; Newcombe 1998, method 10)."""
+    p1, p2 = k1 / n1, k2 / n2
+    l1, u1 = wilson_interval(k1, n1, z)
+    l2, u2 = wilson_interval(k2, n2, z)
+    d = p1 - p2
+    return (d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2),
+            d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2))
+
+
+def reference_counts(cell: Cell | None) -> tuple[int, int] | None:
+    """A reference cell's (k, n) for the comparisons: its first seed's, since a reference
+    replays the same trials at every seed (pooling them would count each trial again)."""
+    return (cell.counts[0], cell.trials[0]) if cell else None
+
+
+def _verdict(p_above: float, p_below: float, what: str) -> str:
+    if p_above < ALPHA:
+        return f"above {what}"
+    if p_below < ALPHA:
+        return f"below {what}"
+    return f"≈ {what}"  # indistinguishable at ALPHA (one-sided, either way)
+
+
+def comparison_frame(cells: dict[str, dict[str, Cell | None]]) -> pd.DataFrame:
+    """One row per (motion, model) with counts pooled over seeds: against the blind reference
+    (``p_above_blind``: one-sided Fisher p of "the model's rate is higher"; ``p_below_blind``
+    the other way; the difference and its Newcombe interval) and against Active+Layered
+    (``p_below_al``: p of "Active+Layered's rate is higher"), and the verdicts (``above``,
+    ``below``, ``≈`` = indistinguishable at one-sided p < 0.05)."""
+    rows = []
+    for motion, _ in ROWS:
+        blind = reference_counts(cells[motion].get(tr.MEAN_PLAN))
+        al = cells[motion].get(PROPOSED)
+        for model, _ in COLUMNS:
+            c = cells[motion][model]
+            if model in REFERENCES or c is None:
+                continue
+            k, n = sum(c.counts), sum(c.trials)
+            row: dict[str, object] = dict(motion=motion, model=model, seeds=len(c.counts),
+                                          count=k, trials=n, rate=k / n)
+            if blind is not None:
+                kb, nb = blind
+                lo, hi = newcombe_interval(k, n, kb, nb)
+                pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
+                row.update(blind_count=kb, blind_trials=nb, diff_vs_blind=k / n - kb / nb,
+                           diff_vs_blind_low=lo, diff_vs_blind_high=hi, p_above_blind=pa,
+                           p_below_blind=pb, vs_blind=_verdict(pa, pb, "blind"))
+            if al is not None and model != PROPOSED:
+                ka, na = sum(al.counts), sum(al.trials)
+                lo, hi = newcombe_interval(k, n, ka, na)
+                pa, pb = one_sided_p(k, n, ka, na), one_sided_p(ka, na, k, n)
+                row.update(diff_vs_al=k / n - ka / na, diff_vs_al_low=lo, diff_vs_al_high=hi,
+                           p_above_al=pa, p_below_al=pb, vs_al=_verdict(pa, pb, "A+L"))
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def verdict_frame(comparisons: pd.DataFrame) -> pd.DataFrame:
+    """Table I's layout of the verdicts: per cell ``above blind (p 0.003); below A+L (...)``."""
+    data: dict[str, list[str]] = {}
+    for model, label in COLUMNS:
+        if model in REFERENCES:
+            continue
+        col = []
+        for motion, _ in ROWS:
+            sel = comparisons[(comparisons["motion"] == motion)
+                              & (comparisons["model"] == model)] if len(comparisons) else []
+            if not len(sel):
+                col.append(EMPTY)
+                continue
+            r = sel.iloc[0]
+            parts = []
+            for key, p_hi, p_lo in (("vs_blind", "p_above_blind", "p_below_blind"),
+                                    ("vs_al", "p_above_al", "p_below_al")):
+                v = r.get(key)
+                if isinstance(v, str):
+                    p = r[p_hi] if v.startswith("above") else r[p_lo] if v.startswith(
+                        "below") else min(r[p_hi], r[p_lo])
+                    parts.append(f"{v} (p {p:.3g})")
+            col.append("; ".join(parts) or EMPTY)
+        data[label] = col
+    return pd.DataFrame(data, index=pd.Index([lab for _, lab in ROWS], name="beats?"))
+
+
 # --- rendering --------------------------------------------------------------------------------
 
 
@@ -234,7 +351,9 @@ def paper_frame(cells: dict[str, dict[str, Cell | None]]) -> pd.DataFrame:
             c = cells[motion][model]
             ours = f"{c.mean:.1f}/{c.trials[0]}" if c and len(set(c.trials)) == 1 else (
                 f"{100 * sum(c.counts) / sum(c.trials):.0f}%" if c else EMPTY)
-            col.append(f"{PAPER[motion][model]}/{PAPER_TRIALS} vs {ours}")
+            paper = (f"{PAPER[motion][model]}/{PAPER_TRIALS}" if model in PAPER[motion]
+                     else "not run")  # the paper has no blind reference
+            col.append(f"{paper} vs {ours}")
         data[label] = col
     return pd.DataFrame(data, index=pd.Index([label for _, label in ROWS], name="paper vs ours"))
 
@@ -335,7 +454,7 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
     labels = dict(COLUMNS)
     drawn, curves, probed, precise = False, False, False, False
     values: list[float] = []
-    for i, model in enumerate(m for m, _ in COLUMNS if m != tr.EXPERT):
+    for i, model in enumerate(m for m, _ in COLUMNS if m not in REFERENCES):
         first = True
         for r in used[used["model"] == model].itertuples():
             hist = _history(client, r.run_id, metric)
@@ -428,48 +547,86 @@ class ReportFiles:
     tex: Path
     per_seed_csv: Path
     figure: Path | None
+    comparisons_csv: Path
 
 
-def write_report(client: MlflowClient, experiment: str, out: Path) -> ReportFiles:
-    """Build every file of the report for ``experiment`` under ``out/<experiment>/``."""
+def write_report(client: MlflowClient, experiment: str, out: Path,
+                 layout_set: str = "test") -> ReportFiles:
+    """Build every file of the report for ``experiment`` under ``out/<experiment>/`` from its
+    runs evaluated on ``layout_set`` (``selection`` reports go to ``<experiment>-selection/``,
+    so that they never overwrite a committed test table)."""
     runs = load_runs(client, experiment)
-    used, excluded = select_runs(runs)
+    used, excluded = select_runs(runs, layout_set)
+    if used.empty:
+        raise ReportError(f"experiment {experiment!r} has no FINISHED run with success metrics "
+                          f"on the {layout_set} layouts; its runs: "
+                          + "; ".join(f"{r.run_name} ({r.reason})"
+                                      for r in excluded.head(5).itertuples()))
     cells = build_cells(used)
-    folder = Path(out) / tr._slug(experiment)
+    slug = tr._slug(experiment) + ("" if layout_set == "test" else f"-{layout_set}")
+    folder = Path(out) / slug
     folder.mkdir(parents=True, exist_ok=True)
     files = ReportFiles(folder / "success_rates.md", folder / "success_rates.csv",
-                        folder / "success_rates.tex", folder / "success_rates_per_seed.csv", None)
+                        folder / "success_rates.tex", folder / "success_rates_per_seed.csv", None,
+                        folder / "comparisons.csv")
 
+    comparisons = comparison_frame(cells)
     table_frame(cells, "; ").to_csv(files.csv)
     per_seed_frame(used).to_csv(files.per_seed_csv, index=False)
-    caption = (f"Motion success rate, experiment {experiment}: k/n per seed, mean ± std of k "
-               "over seeds, Wilson 95% interval of the pooled rate")
+    comparisons.to_csv(files.comparisons_csv, index=False)
+    caption = (f"Motion success rate, experiment {experiment} ({layout_set} layouts): k/n per "
+               "seed, mean ± std of k over seeds, Wilson 95% interval of the pooled rate")
     files.tex.write_text(_tex_table(table_frame(cells, "\n"), caption) + "\n\n"
+                         + _tex_table(verdict_frame(comparisons),
+                                      "What each cell beats (one-sided Fisher exact, pooled "
+                                      "over seeds)") + "\n\n"
                          + _tex_table(paper_frame(cells), "Paper (Hiruma et al. 2022) vs ours")
                          + "\n")
     figure = folder / "learning_curves.png"
     has_fig = plot_learning_curves(client, used, figure)
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     md = [
-        f"# Motion success rate — experiment `{experiment}`", "",
-        f"Generated {stamp} by `dava-report` from {client.tracking_uri}. Each cell: k/n per "
-        "seed; mean ± std of k over seeds (with several seeds); Wilson 95% interval of the "
-        "rate pooled over seeds.", "",
+        f"# Motion success rate — experiment `{experiment}`, {layout_set} layouts", "",
+        f"Generated {stamp} by `dava-report` from {_store_label(client.tracking_uri)}. Each "
+        "cell: k/n per seed; mean ± std of k over seeds (with several seeds); Wilson 95% "
+        "interval of the rate pooled over seeds. The blind reference replays each motion's mean "
+        "training command sequence open loop (told the motion, seeing nothing).", "",
         _md_table(table_frame(cells, "<br>")), "",
+        "## What each cell beats", "",
+        "Counts pooled over seeds against the blind reference (one seed's trials: it replays "
+        "the same plan at every seed) and against Active+Layered: one-sided Fisher exact tests "
+        f"(`scipy.stats.fisher_exact`); `above`/`below` at p < {ALPHA}, `≈` indistinguishable "
+        "(the smaller of the two one-sided p-values shown). `comparisons.csv` has every "
+        "p-value and the difference of the rates with its 95% Newcombe interval.", "",
+        _md_table(verdict_frame(comparisons)), "",
         "## Paper (Hiruma et al., RA-L 2022, Table I) vs ours (mean over seeds)", "",
         _md_table(paper_frame(cells)), "",
         "## Failure reasons (trials, summed over seeds)", "",
         _md_table(failure_frame(used)), "",
         "## Learning and success curves", "",
         "Validation joint loss per epoch and, where the runs logged it, the closed-loop "
-        "success rate at validation layouts during training (`eval.curve_every_n_epochs`).", "",
+        "success rate at the first selection layouts during training "
+        "(`eval.curve_every_n_epochs`).", "",
         "![learning curves](learning_curves.png)" if has_fig
         else f"No run logged `{tr.VAL_LOSS_JOINT}`.", "",
         "## Provenance", "", *provenance_lines(used, excluded), "",
     ]
     files.md.write_text("\n".join(md))
-    return ReportFiles(files.md, files.csv, files.tex, files.per_seed_csv,
-                       figure if has_fig else None)
+    return dataclasses.replace(files, figure=figure if has_fig else None)
+
+
+def _store_label(uri: str) -> str:
+    """The tracking store as a report names it: a sqlite file under the repo by its relative
+    path (a report must not name the machine it ran on), anything else as it is."""
+    prefix = "sqlite:///"
+    if uri.startswith(prefix):
+        path = Path(uri[len(prefix):])
+        try:
+            return f"`sqlite:///{path.resolve().relative_to(tr.repo_root().resolve())}` " \
+                   "(under the repo)"
+        except ValueError:
+            return f"`sqlite:///{path.name}`"
+    return f"`{uri}`"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -480,14 +637,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="report root (default: <repo>/reports)")
     parser.add_argument("--tracking-uri", default=None,
                         help="default: $MLFLOW_TRACKING_URI, else sqlite under the repo")
+    parser.add_argument("--layout-set", choices=("test", "selection"), default="test",
+                        help="report the runs evaluated on these layouts (default test; "
+                             "selection reports go to reports/<experiment>-selection/)")
     args = parser.parse_args(argv)
     try:
         client = tr.connect(args.tracking_uri)
-        files = write_report(client, args.experiment, args.out or tr.repo_root() / "reports")
+        files = write_report(client, args.experiment, args.out or tr.repo_root() / "reports",
+                             layout_set=args.layout_set)
     except (ReportError, tr.TrackingError) as exc:
         print(f"dava-report: error: {exc}", file=sys.stderr)
         return 2
-    print(f"dava-report: wrote {files.md.parent}/success_rates.{{md,csv,tex}}"
+    print(f"dava-report: wrote {files.md.parent}/success_rates.{{md,csv,tex}}, "
+          f"{files.comparisons_csv.name}"
           + (f" and {files.figure.name}" if files.figure else ""))
     return 0
 

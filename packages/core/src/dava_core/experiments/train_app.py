@@ -7,6 +7,8 @@ ONE MLflow run. Thin: compose (Hydra), check, and call library code (``fit_model
     dava-train                                          # quick preset, Active+Layered, seed 0
     dava-train experiment=smoke model=vanilla_fcn seed=1
     dava-train model=expert                             # the expert column: evaluation only
+    dava-train model=mean_plan                          # the blind reference: evaluation only
+    dava-train eval.layout_set=selection                # evaluate on the selection layouts
     dava-train --multirun --config-dir sweeps --config-name table1 seed=0     # Table I
 
 Steps: the config is validated (a bad one exits with status 2 and one ``dava-train: error:``
@@ -38,6 +40,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from dava_core.evaluation.mean_plan import PLAN_FILE as MEAN_PLAN_FILE
 from dava_core.experiments import cells
 from dava_core.experiments import config as dc
 from dava_core.experiments import tracking as tr
@@ -127,7 +130,7 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
     resolved = out / "resolved_config.yaml"
     resolved.write_text(OmegaConf.to_yaml(cfg, resolve=True))
     name, seed = str(cfg.model.name), int(cfg.seed)
-    is_expert = name == dc.EXPERT
+    is_reference = name in dc.REFERENCES
     checksum = None
     if Path(cfg.data.path).is_file():
         from dava_sim.dataset import array_checksum
@@ -145,7 +148,10 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
                         preset=str(cfg.preset), sweep=cfg.sweep_name, dataset_checksum=checksum,
                         skip_finished=bool(cfg.tracking.skip_finished),
                         resume=bool(cfg.tracking.resume),
-                        extra_tags={TAG_TRAIN_DIR: str(out)})
+                        extra_tags={TAG_TRAIN_DIR: str(out),
+                                    tr.TAG_LAYOUT_SET: str(cfg.eval.layout_set),
+                                    **({tr.TAG_LEVER: str(cfg.tracking.lever)}
+                                       if cfg.tracking.lever else {})})
     (out / "cell.txt").write_text(f"{cell.action} {cell.run_id}\n")
     if cell.action == "new" and checksum is not None:
         tr.log_dataset(client, cell.run_id, cfg.data.path, checksum)
@@ -167,7 +173,7 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
             client.set_tag(cell.run_id, TAG_TRAIN_DIR, str(out))
     with cells.run_guard(client, cell.run_id):
         t0 = time.perf_counter()
-        ckpt = None if is_expert else _train(cfg, client, cell.run_id, train_dir,
+        ckpt = None if is_reference else _train(cfg, client, cell.run_id, train_dir,
                                              resume=cell.action == "resume")
         t_fit = time.perf_counter() - t0
         policy, image_size = policy_from_config(cfg, ckpt)
@@ -181,6 +187,8 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
         client.log_artifact(cell.run_id, str(resolved), "config")
         if ckpt is not None:
             client.log_artifact(cell.run_id, str(ckpt), "checkpoints")
+        if hasattr(policy, "save"):  # the mean plan: what it replayed, for later evaluations
+            client.log_artifact(cell.run_id, str(policy.save(out / MEAN_PLAN_FILE)), "plans")
         for f in ("trials.csv", "metrics.json"):
             client.log_artifact(cell.run_id, str(out / "eval" / f), "eval")
         if result.videos:

@@ -91,5 +91,6 @@ def _validate(cfg: Any, what: str, check_dataset: bool = True) -> None:
         dc.validate(cfg, check_dataset=check_dataset)
     except dc.ConfigError as exc:
         raise TuneError(f"{what}: {exc}") from None
-    if cfg.model.name == dc.EXPERT:
-        raise TuneError(f"{what}: model=expert has nothing to tune (it is not trained)")
+    if cfg.model.name in dc.REFERENCES:
+        raise TuneError(f"{what}: model={cfg.model.name} has nothing to tune (a reference cell "
+                        "is not trained)")
