@@ -90,7 +90,8 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
     assert isinstance(client, tr.MlflowClient)
     table = pd.read_csv(home / "reports" / EXPERIMENT / "success_rates.csv", index_col=0)
     assert list(table.columns) == ["Active+Layered", "Vanilla FCN", "FCN Attention",
-                                   "Active+Single", "Passive+Layered", "Passive+Single", "Expert"]
+                                   "Active+Single", "Passive+Layered", "Passive+Single", "Expert",
+                                   "Blind (mean plan)"]
     assert list(table.index) == ["Picking (close object)", "Dragging (distant object)",
                                  "Consecutive"]
     for value in table.to_numpy().ravel():
@@ -104,7 +105,7 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
         (job,) = sweep_dir.glob(f"*_{cells.run_name(model, 0)}")
         assert f"model={model}" in (job / ".hydra" / "overrides.yaml").read_text()
         seeded = (job / "train_app.log").read_text().count("Seed set to")
-        assert seeded == (0 if model == dc.EXPERT else 1), (job.name, seeded)  # its own only
+        assert seeded == (0 if model in dc.REFERENCES else 1), (job.name, seeded)  # its own only
 
     exp = client.get_experiment_by_name(EXPERIMENT).experiment_id
     runs = {r.info.run_name: r for r in client.search_runs([exp])}
@@ -131,6 +132,10 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
         arts = _artifacts(client, run.info.run_id)
         if name.startswith(dc.EXPERT):
             assert arts == EXPECTED_ARTIFACTS - {"checkpoints/last.ckpt"}
+            continue
+        if name.startswith(dc.MEAN_PLAN):  # what it replayed, for dava-generalise
+            assert arts == EXPECTED_ARTIFACTS - {"checkpoints/last.ckpt"} | {
+                "plans/mean_plan.npz"}
             continue
         assert arts == EXPECTED_ARTIFACTS
         history = client.get_metric_history(run.info.run_id, tr.VAL_LOSS_JOINT)
@@ -164,7 +169,7 @@ def test_attention_roles_of_the_smoke_models(smoke: dict[str, object], tmp_path:
     done = roles("--data", str(home / "data" / "smoke.h5"), "--trials", "1")
     assert done.returncode == 0, done.stderr[-3000:]
     frame = pd.read_csv(home / "reports" / EXPERIMENT / "attention_roles.csv")
-    attention_models = sorted(set(dc.SWEEP_MODELS) - {"vanilla_fcn", dc.EXPERT})
+    attention_models = sorted(set(dc.SWEEP_MODELS) - {"vanilla_fcn", *dc.REFERENCES})
     assert sorted(frame["model"].unique()) == attention_models
     for (_, source), rows in frame.groupby(["model", "source"]):
         assert list(rows["head"]) == [0, 1, 2, 3], source
@@ -197,6 +202,9 @@ def test_generalisation_of_the_smoke_models(smoke: dict[str, object], tmp_path: 
     frame = pd.read_csv(home / "reports" / EXPERIMENT / "generalisation.csv")
     assert sorted(frame["model"].unique()) == sorted(dc.SWEEP_MODELS)
     assert set(frame["condition"]) == {"tool:rake", "relocation"} and set(frame["n"]) == {1}
+    # the relocation row has a reference that can succeed: the expert re-plans the drag
+    expert = frame[(frame.model == dc.EXPERT) & (frame.condition == "relocation")]
+    assert expert["k"].tolist() == [1]
     client = smoke["client"]
     assert isinstance(client, tr.MlflowClient)
     exp = client.get_experiment_by_name(f"{EXPERIMENT}-generalisation").experiment_id

@@ -18,15 +18,20 @@ COUNTS = {
     ("passive_single", 0): (0, 9, 0), ("passive_single", 1): (0, 10, 0),
     ("passive_single", 2): (1, 8, 0),
     ("expert", 0): (30, 30, 29),
+    # the blind reference replays the same plan at every seed: the same counts each time
+    ("mean_plan", 0): (15, 16, 14), ("mean_plan", 1): (15, 16, 14),
 }
 
 
-def _populate(uri: str, experiment: str = "table1-smoke") -> dict[str, str]:
+def _populate(uri: str, experiment: str = "table1-smoke", counts: dict | None = None,
+              layout_set: str | None = None) -> dict[str, str]:
     client = tr.connect(uri)
     ids: dict[str, str] = {}
-    for (model, seed), ks in COUNTS.items():
+    tags = {tr.TAG_LAYOUT_SET: layout_set} if layout_set else None
+    for (model, seed), ks in (counts or COUNTS).items():
         cell = cells.open_cell(client, experiment, model=model, seed=seed, cfg={"x": 1},
-                            preset="smoke", sweep="table1", dataset_checksum="d" * 64)
+                               preset="smoke", sweep="table1", dataset_checksum="d" * 64,
+                               extra_tags=tags)
         with cells.run_guard(client, cell.run_id):
             for epoch in range(5):
                 tr.log_metrics(client, cell.run_id, {tr.VAL_LOSS_JOINT: 1 / (epoch + 1 + seed)},
@@ -34,6 +39,8 @@ def _populate(uri: str, experiment: str = "table1-smoke") -> dict[str, str]:
             tr.log_metrics(client, cell.run_id, tr.success_metrics(
                 {m: (k, 30) for m, k in zip(tr.MOTIONS, ks, strict=True)}))
         ids[f"{model}-s{seed}"] = cell.run_id
+    if counts is not None:
+        return ids
     failed = cells.open_cell(client, experiment, model="passive_single", seed=3, cfg={"x": 1})
     tr.log_metrics(client, failed.run_id, tr.success_metrics({"picking": (30, 30)}))
     cells.fail_run(client, failed.run_id, RuntimeError("rollout crashed: simulation unstable"))
@@ -68,7 +75,9 @@ def test_report_from_real_runs(tracking_uri: str, tmp_path: Path) -> None:
     assert list(table.index) == ["Picking (close object)", "Dragging (distant object)",
                                  "Consecutive"]
     assert list(table.columns) == ["Active+Layered", "Vanilla FCN", "FCN Attention",
-                                   "Active+Single", "Passive+Layered", "Passive+Single", "Expert"]
+                                   "Active+Single", "Passive+Layered", "Passive+Single", "Expert",
+                                   "Blind (mean plan)"]
+    assert table.loc["Picking (close object)", "Blind (mean plan)"].startswith("15/30 15/30;")
     assert table.loc["Picking (close object)", "Active+Layered"].startswith(
         "27/30 25/30 28/30; 26.7 ± 1.5; [")
     assert table.loc["Dragging (distant object)", "Expert"].startswith("30/30; [")
@@ -78,7 +87,7 @@ def test_report_from_real_runs(tracking_uri: str, tmp_path: Path) -> None:
     assert table.loc["Consecutive", "FCN Attention"] == report.EMPTY
 
     per_seed = pd.read_csv(folder / "success_rates_per_seed.csv")
-    assert len(per_seed) == 10 * 3
+    assert len(per_seed) == 12 * 3
     assert per_seed["count"].dtype.kind == "i" and (per_seed["trials"] == 30).all()
     row = per_seed[(per_seed.model == "vanilla_fcn") & (per_seed.seed == 2)
                    & (per_seed.motion == "dragging")].iloc[0]
@@ -89,6 +98,8 @@ def test_report_from_real_runs(tracking_uri: str, tmp_path: Path) -> None:
     md = (folder / "success_rates.md").read_text()
     assert "| Motion Type | Active+Layered | Vanilla FCN |" in md
     assert "27/30 vs 26.7/30" in md and "9/30 vs 9.0/30" in md  # paper beside ours
+    assert "not run vs 15.0/30" in md  # the paper has no blind reference
+    assert "sqlite:///" in md and "/tmp" not in md.split("## Provenance")[0].split("from")[1]
     assert "learning_curves.png" in md and "d" * 64 in md
     excluded = md.split("Runs excluded:")[1]
     assert ids["failed"] in excluded and "status FAILED" in excluded
@@ -122,3 +133,98 @@ def test_unknown_or_empty_experiment_lists_existing(tracking_uri: str, tmp_path:
     assert "no experiment 'nope'" in err and "empty-one, table1-quick" in err
     assert report.main(["--experiment", "empty-one", *args]) == 2
     assert "has no runs" in capsys.readouterr().err
+
+
+def test_every_cell_says_what_it_beats(tracking_uri: str, tmp_path: Path) -> None:
+    """Pooled counts against the blind (one seed's trials) and against Active+Layered, by a
+    one-sided Fisher exact test: above, below, or indistinguishable (≈)."""
+    _populate(tracking_uri)
+    out = tmp_path / "reports"
+    assert report.main(["--experiment", "table1-smoke", "--out", str(out),
+                        "--tracking-uri", tracking_uri]) == 0
+    comp = pd.read_csv(out / "table1-smoke" / "comparisons.csv")
+    assert set(comp["model"]) == {"active_layered", "vanilla_fcn", "passive_single"}
+
+    def row(model: str, motion: str) -> pd.Series:
+        return comp[(comp.model == model) & (comp.motion == motion)].iloc[0]
+
+    al = row("active_layered", "picking")  # 80/90 against the blind's 15/30 (not 30/60)
+    assert (al["count"], al["trials"], al["blind_count"], al["blind_trials"]) == (80, 90, 15, 30)
+    assert al["vs_blind"] == "above blind" and al["p_above_blind"] < 1e-4
+    assert al["diff_vs_blind"] == pytest.approx(80 / 90 - 0.5)
+    assert al["diff_vs_blind_low"] < al["diff_vs_blind"] < al["diff_vs_blind_high"]
+    assert pd.isna(al.get("vs_al"))  # Active+Layered is not compared with itself
+    v = row("vanilla_fcn", "picking")  # 1/90: below the blind and below Active+Layered
+    assert v["vs_blind"] == "below blind" and v["vs_al"] == "below A+L"
+    assert v["p_below_al"] < 1e-10 and v["p_above_al"] > 0.99
+    # dragging: Vanilla FCN 60/90 against the blind's 16/30 is within the noise
+    v = row("vanilla_fcn", "dragging")
+    assert v["vs_blind"] == "≈ blind" and min(v["p_above_blind"], v["p_below_blind"]) >= 0.05
+    assert v["diff_vs_blind_low"] < 0 < v["diff_vs_blind_high"]
+    # a swap of the two samples swaps the one-sided p-values
+    assert report.one_sided_p(60, 90, 16, 30) == pytest.approx(v["p_above_blind"])
+    assert report.one_sided_p(16, 30, 60, 90) == pytest.approx(v["p_below_blind"])
+    md = (out / "table1-smoke" / "success_rates.md").read_text()
+    assert "## What each cell beats" in md and "≈ blind (p " in md and "above blind (p " in md
+
+
+def test_newcombe_interval_known_value() -> None:
+    # Newcombe (1998), Table II, example (e): 56/70 vs 48/80 -> [0.0524, 0.3339]
+    lo, hi = report.newcombe_interval(56, 70, 48, 80)
+    assert (lo, hi) == pytest.approx((0.0524, 0.3339), abs=1e-4)
+
+
+def test_report_shows_one_layout_set(tracking_uri: str, tmp_path: Path,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """Selection runs never enter the test table (and the other way round); a selection report
+    goes to its own folder, so it cannot overwrite a committed test table."""
+    _populate(tracking_uri, "mix", {("active_layered", 0): (1, 2, 3)}, layout_set="test")
+    _populate(tracking_uri, "mix", {("active_layered", 1): (9, 9, 9)}, layout_set="selection")
+    out = tmp_path / "reports"
+    args = ["--experiment", "mix", "--out", str(out), "--tracking-uri", tracking_uri]
+    assert report.main(args) == 0
+    test = pd.read_csv(out / "mix" / "success_rates.csv", index_col=0)
+    assert test.loc["Picking (close object)", "Active+Layered"].startswith("1/30;")
+    assert "evaluated on the selection layouts" in (out / "mix" / "success_rates.md").read_text()
+    assert report.main([*args, "--layout-set", "selection"]) == 0
+    sel = pd.read_csv(out / "mix-selection" / "success_rates.csv", index_col=0)
+    assert sel.loc["Picking (close object)", "Active+Layered"].startswith("9/30;")
+    _populate(tracking_uri, "only-test", {("active_layered", 0): (1, 2, 3)}, layout_set="test")
+    assert report.main(["--experiment", "only-test", "--out", str(out), "--tracking-uri",
+                        tracking_uri, "--layout-set", "selection"]) == 2
+    assert "no FINISHED run with success metrics on the selection layouts" in \
+        capsys.readouterr().err
+
+
+def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None:
+    """dava-report --levers: per lever and model, counts per seed and pooled, and the verdict
+    against the baseline lever of the same model, from the runs' dava.lever tags."""
+    client = tr.connect(tracking_uri)
+    counts = {("baseline", 0): (5, 20, 1), ("baseline", 1): (7, 18, 2),
+              ("chunking", 0): (25, 22, 20), ("chunking", 1): (27, 20, 22),
+              ("untagged", 0): (30, 30, 30)}
+    for (lever, seed), ks in counts.items():
+        tags = {tr.TAG_LAYOUT_SET: "selection"}
+        if lever != "untagged":
+            tags[tr.TAG_LEVER] = lever
+        cell = cells.open_cell(client, "lev", model="active_layered", seed=seed,
+                               cfg={"lever": lever}, extra_tags=tags)
+        tr.log_metrics(client, cell.run_id, tr.success_metrics(
+            {m: (k, 30) for m, k in zip(tr.MOTIONS, ks, strict=True)}))
+        cells.finish_run(client, cell.run_id)
+    out = tmp_path / "reports"
+    assert report.main(["--experiment", "lev", "--levers", "--out", str(out),
+                        "--tracking-uri", tracking_uri]) == 0
+    frame = pd.read_csv(out / "lev-levers" / "levers.csv")
+    assert set(frame["lever"]) == {"baseline", "chunking"}  # the untagged run is no lever
+    row = frame[(frame.lever == "chunking") & (frame.motion == "picking")].iloc[0]
+    assert (row["per_seed"], row["count"], row["trials"]) == ("25/30 27/30", 52, 60)
+    assert row["vs_baseline"] == "above baseline" and row["p_above_baseline"] < 1e-6
+    drag = frame[(frame.lever == "chunking") & (frame.motion == "dragging")].iloc[0]
+    assert drag["vs_baseline"] == "≈ baseline"  # 42/60 against 38/60
+    assert frame[frame.lever == "baseline"]["vs_baseline"].isna().all()
+    md = (out / "lev-levers" / "levers.md").read_text()
+    assert "| chunking | Active+Layered | picking | 0 1 | 25/30 27/30 | 52/60 | above" in md
+    # on the test layouts there are no lever runs: one clear error
+    assert report.main(["--experiment", "lev", "--levers", "--layout-set", "test", "--out",
+                        str(out), "--tracking-uri", tracking_uri]) == 2

@@ -80,3 +80,26 @@ def test_cli_evaluates_a_layout_file_by_path(tmp_path) -> None:
     assert len(df) == 2 and df.success.all()
     assert json.loads(df.layout[1])["object_x"] == json.loads(held_out.read_text())[
         "layouts"][1]["object_x"]
+
+
+def test_replanning_expert_drags_again_after_a_relocation() -> None:
+    """The generalisation tests' relocation condition (the bottle put back at a distant place
+    right after the drag): the Table I expert plans one drag and fails every trial; the
+    re-planning expert takes the tool again and drags again, and succeeds. On the plain drag it
+    is the Table I expert step for step (nothing to re-plan)."""
+    from dava_core.analysis.generalisation import CONDITIONS, DEFAULT_SEED, condition_layouts
+    from dava_core.evaluation.rollout import default_horizon
+
+    layouts = condition_layouts(CONDITIONS["relocation"], 6, DEFAULT_SEED)
+    horizon = default_horizon("consecutive")
+    once = evaluate(ExpertPolicy(), layouts, "dragging", horizon=horizon, batch_size=6,
+                    progress=False)
+    again = evaluate(ExpertPolicy(replan=True), layouts, "dragging", horizon=horizon,
+                     batch_size=6, progress=False)
+    assert once.counts()["dragging"] == (0, 6)
+    assert all(r.events == [{"step": 62, "applied": True}] for r in again.records)
+    assert again.counts()["dragging"] == (6, 6), [r.failure_reason for r in again.records]
+    plain = protocol_layouts(SEED, 3, ["dragging"])["dragging"]
+    a = evaluate(ExpertPolicy(), plain, "dragging", batch_size=3, progress=False)
+    b = evaluate(ExpertPolicy(replan=True), plain, "dragging", batch_size=3, progress=False)
+    assert [r.object_pos for r in a.records] == [r.object_pos for r in b.records]

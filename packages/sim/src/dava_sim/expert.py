@@ -23,7 +23,7 @@ import numpy as np
 
 from .env import NEUTRAL_JOINT, ToolUseEnv
 from .ik import IKSolver, top_down_rotation
-from .layouts import CLOSE_RANGE
+from .layouts import CLOSE_RANGE, TOOL_RANGE
 from .scene import (
     FINGER_LENGTH,
     GRIPPER_MAX_OPENING,
@@ -100,6 +100,24 @@ class ScriptedExpert:
             self._plan_stage(self._stages.pop(0))
         k = min(step + 1, len(self._targets) - 1)
         return self._targets[k].astype(np.float32), self._phases[k]
+
+    @property
+    def plan_done(self) -> bool:
+        """Every stage planned (what is left is holding the last target)."""
+        return not self._stages
+
+    def replan(self, step: int, stages: tuple[str, ...]) -> None:
+        """Queue ``stages`` to start at frame ``step + 1`` (the last target held until then):
+        a reaction to a changed state once the plan is done (e.g. the object was moved back
+        after the drag: ``("tool", "park", "drag")``)."""
+        unknown = [st for st in stages if not hasattr(self, f"_plan_{st}")]
+        if unknown:
+            raise ValueError(f"unknown stage(s) {unknown}; stages: hold, pick, tool, park, "
+                             "drag")
+        while len(self._targets) <= step:
+            self._append(self._phases[-1], self._targets[-1].copy())
+        del self._targets[step + 1:], self._phases[step + 1:]
+        self._stages.extend(stages)
 
     def phase_of(self, frame: int) -> str:
         """Phase label of a planned frame (frame 0 is 'neutral')."""
@@ -195,6 +213,18 @@ class ScriptedExpert:
         self._joint_segment("reach", 8, above)
         self._cart_segment("reach", 4, grasp)
         self._hold("grasp", 3, grip=CLOSED)
+
+    def _plan_park(self) -> None:
+        """8 steps, holding the tool: lift it and carry it sideways to the middle of the tool's
+        start range (y), where the drag's path to behind the object is clear. Only a re-plan
+        uses it (after a drag the tool lies beside the close range, where the blade's way out
+        would sweep through an object put back at a distant place)."""
+        start = self._last_pose()
+        up = _Pose(start.pos + [0.0, 0.0, TOOL_CARRY_LIFT], start.yaw, CLOSED)
+        self._cart_segment("place", 2, up)
+        home_y = 0.5 * (TOOL_RANGE.y[0] + TOOL_RANGE.y[1])
+        self._cart_segment("place", 6, _Pose(np.array([up.pos[0], home_y, up.pos[2]]),
+                                             start.yaw, CLOSED))
 
     def _plan_drag(self) -> None:
         """44 steps: lift the tool, blade beyond the object, pull, release, return."""

@@ -6,7 +6,8 @@
     dava-generalise --experiment table1-quick --trials 20 --conditions tool:rake relocation
 
 For every run the Table I report uses (newest FINISHED run per model and seed,
-:func:`dava_core.experiments.report.select_runs`; the expert column included), each condition
+:func:`dava_core.experiments.report.select_runs`; the expert and the blind reference
+included), each condition
 is evaluated closed loop on ``--trials`` seeded layouts (the same layouts for every model):
 
 =================  ===========================================================================
@@ -17,8 +18,11 @@ is evaluated closed loop on ``--trials`` seeded layouts (the same layouts for ev
 ``relocation``     dragging, and right after the drag (control step 62) the bottle is put back
                    at a distant place: success = it is in the close range at the end, i.e. the
                    model dragged again (paper: it drags again instead of picking); horizon of
-                   the consecutive motion. The scripted expert plans one drag and does not
-                   re-plan, so its column shows what a non-reactive policy scores.
+                   the consecutive motion. The expert column re-plans here
+                   (``ExpertPolicy(replan=True)``: once its drag is done and the bottle rests
+                   outside the close range, it takes the tool again and drags again), so the
+                   row has a reference that can succeed; the blind column, which replays one
+                   drag, shows what a policy that does not react scores.
 =================  ===========================================================================
 
 Each (run, condition) result is an MLflow run in experiment ``<experiment>-generalisation``,
@@ -60,6 +64,9 @@ TAG_SOURCE = "dava.source_run"
 TAG_CONDITION = "dava.condition"
 TAG_TRIALS = "dava.trials"
 TAG_LAYOUT_SEED = "dava.layout_seed"
+# what was evaluated: a result is reused only for the same kind of policy (the expert's
+# re-planning is newer than some stored expert results)
+TAG_POLICY = "dava.policy"
 
 
 @dataclass(frozen=True)
@@ -106,24 +113,41 @@ def parse_conditions(keys: Sequence[str] | None) -> list[Condition]:
     return [CONDITIONS[k] for k in keys]
 
 
+def policy_kind(model: str) -> str:
+    """The ``dava.policy`` tag of a result: which policy the source run's model stands for."""
+    return {tr.EXPERT: "expert-replan", tr.MEAN_PLAN: "mean-plan"}.get(model, "checkpoint")
+
+
 def _policy(run: pd.Series, tmp: Path, tracking_uri: str) -> object:
     from dava_core.evaluation.evaluate_cli import download_checkpoint
     from dava_core.evaluation.expert_policy import ExpertPolicy
     from dava_core.evaluation.policy import load_policy
 
     if run["model"] == tr.EXPERT:
-        return ExpertPolicy()
+        return ExpertPolicy(replan=True)
+    if run["model"] == tr.MEAN_PLAN:  # the plans the source run replayed (its artifact)
+        from dava_core.evaluation.mean_plan import PLAN_FILE, MeanPlanPolicy
+
+        client = tr.connect(tracking_uri)
+        try:
+            local = client.download_artifacts(str(run["run_id"]), f"plans/{PLAN_FILE}",
+                                              str(tmp / str(run["run_id"])))
+        except Exception as exc:  # noqa: BLE001 - MlflowException or OSError: name the run
+            raise ReportError(f"mean-plan run {run['run_id']} has no plans/{PLAN_FILE} "
+                              f"artifact ({type(exc).__name__}); re-run its cell "
+                              "(dava-train model=mean_plan)") from None
+        return MeanPlanPolicy.load(local)
     ckpt = download_checkpoint(str(run["run_id"]), tmp / str(run["run_id"]),
                                tracking_uri=tracking_uri)
     return load_policy(ckpt)
 
 
 def _reusable(client: tr.MlflowClient, exp_id: str, source: str, cond: Condition, trials: int,
-              seed: int) -> tuple[int, int, str, bool] | None:
+              seed: int, kind: str) -> tuple[int, int, str, bool] | None:
     """(k, n, commit, dirty) of a FINISHED evaluation of this cell, if one exists."""
     f = (f"tags.`{TAG_SOURCE}` = '{source}' AND tags.`{TAG_CONDITION}` = '{cond.key}' AND "
          f"tags.`{TAG_TRIALS}` = '{trials}' AND tags.`{TAG_LAYOUT_SEED}` = '{seed}' AND "
-         "attributes.status = 'FINISHED'")
+         f"tags.`{TAG_POLICY}` = '{kind}' AND attributes.status = 'FINISHED'")
     for run in client.search_runs([exp_id], filter_string=f, max_results=1):
         m, tags = run.data.metrics, run.data.tags
         return (int(m[tr.success_metric(MOTION, "count")]),
@@ -145,12 +169,16 @@ def evaluate_experiment(client: tr.MlflowClient, experiment: str, conditions: li
     target = tr.get_or_create_experiment(client, f"{experiment}-generalisation")
     commit, dirty = tr.git_state()
     rows = []
+    # a reference replays the same policy at every seed: its first seed's run stands for all
+    refs = used["model"].isin([tr.EXPERT, tr.MEAN_PLAN])
+    used = pd.concat([used[~refs], used[refs].sort_values("seed").drop_duplicates("model")])
     with tempfile.TemporaryDirectory(prefix="dava-generalise-") as tmp:
         for run in used.itertuples():
             src = pd.Series(run._asdict())
             policy = None
             for cond in conditions:
-                done = _reusable(client, target, run.run_id, cond, trials, seed)
+                kind = policy_kind(str(run.model))
+                done = _reusable(client, target, run.run_id, cond, trials, seed, kind)
                 if done is None:
                     policy = policy or _policy(src, Path(tmp), client.tracking_uri)
                     res = evaluate(policy, condition_layouts(cond, trials, seed), MOTION,
@@ -159,7 +187,7 @@ def evaluate_experiment(client: tr.MlflowClient, experiment: str, conditions: li
                     k, n = res.counts()[MOTION]
                     out = client.create_run(target, run_name=f"{run.run_name}/{cond.key}", tags={
                         TAG_SOURCE: run.run_id, TAG_CONDITION: cond.key,
-                        TAG_TRIALS: str(trials), TAG_LAYOUT_SEED: str(seed),
+                        TAG_TRIALS: str(trials), TAG_LAYOUT_SEED: str(seed), TAG_POLICY: kind,
                         tr.TAG_MODEL: run.model, tr.TAG_SEED: str(run.seed),
                         tr.TAG_GIT_COMMIT: commit, tr.TAG_GIT_DIRTY: str(dirty).lower(),
                         "mlflow.note.content": f"source run {run.run_id} of {experiment!r}, "

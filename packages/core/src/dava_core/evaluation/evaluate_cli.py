@@ -6,6 +6,7 @@
     dava-eval --run-id 3f2a...          # downloads the run's last.ckpt from MLflow
     dava-eval --expert --out eval/expert                       # the reference column
     dava-eval --mean-plan data/quick.h5 --out eval/mean_plan   # the blind reference
+    dava-eval --run-id 3f2a... --layout-set selection --data data/quick.h5   # choose levers here
     dava-eval --checkpoint last.ckpt --layouts held_out.yaml --motions dragging
     dava-eval --checkpoint last.ckpt --layouts rake.yaml   # written by dava-layouts --motion M:
                                                            # evaluated for M only
@@ -29,6 +30,7 @@ from typing import Any
 
 from dava_sim.layouts import MOTIONS, Layout, LayoutError, load_layout_set
 
+from dava_core.evaluation.layout_sets import LAYOUT_SETS, layout_set
 from dava_core.evaluation.results import EvalResult
 from dava_core.evaluation.rollout import JOINT_DIM, run_protocol
 
@@ -145,7 +147,13 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--artifact-path", help="checkpoint path inside the run (default: last.ckpt)")
     p.add_argument("--tracking-uri", help="MLflow store (default: the repo's sqlite file)")
     p.add_argument("--layouts", nargs="+", metavar="[MOTION=]FILE",
-                   help="layout file(s) (.yaml/.json) instead of the seeded test layouts")
+                   help="layout file(s) (.yaml/.json) instead of the seeded layouts")
+    p.add_argument("--layout-set", choices=LAYOUT_SETS, default="test",
+                   help="the seeded layouts: test (the committed tables; default) or selection "
+                        "(where levers are chosen; seeded by --data's collection seed)")
+    p.add_argument("--data", type=Path, metavar="DATASET",
+                   help="the training dataset whose collection seed seeds the selection set "
+                        "(default: the --mean-plan dataset)")
     p.add_argument("--motions", nargs="+", default=list(MOTIONS), help=", ".join(MOTIONS))
     p.add_argument("--trials", type=int, default=30, help="seeded layouts per motion (30)")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED,
@@ -202,6 +210,23 @@ def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, in
     return policy, policy.image_size
 
 
+def _collection_seed(args: argparse.Namespace) -> int:
+    """The collection seed of ``--data`` (or the ``--mean-plan`` dataset): the selection set's."""
+    from dava_sim.dataset import DatasetError, read_attrs
+
+    data = args.data or args.mean_plan
+    if data is None:
+        raise EvalInputError(f"--layout-set {args.layout_set} is seeded by the training "
+                             "dataset's collection seed: give --data DATASET (e.g. "
+                             "data/quick.h5)")
+    if not Path(data).is_file():
+        raise EvalInputError(f"--data {data}: no such dataset file")
+    try:
+        return int(read_attrs(data).get("seed", 0))
+    except DatasetError as exc:
+        raise EvalInputError(f"--data {data}: {exc}") from None
+
+
 def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
     """Check every input, then run the protocol (raises on bad input, before any trial)."""
     unknown = [m for m in args.motions if m not in MOTIONS]
@@ -211,8 +236,14 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
         raise EvalInputError("--trials and --batch-size must be >= 1, --videos >= 0")
     motions = list(args.motions)
     layouts = None
+    if args.layouts and args.layout_set != "test":
+        raise EvalInputError("--layouts replaces the seeded sets: give it or --layout-set, not "
+                             "both")
     if args.layouts:
         layouts, motions = parse_layout_specs(args.layouts, motions)
+    elif args.layout_set != "test":
+        layouts = layout_set(args.layout_set, args.trials, motions, eval_seed=args.seed,
+                             collection_seed=_collection_seed(args))
     horizons = _horizons(args.horizon, motions)
     with tempfile.TemporaryDirectory(prefix="dava-eval-") as tmp:
         policy, image_size = _load_model(args, Path(tmp))

@@ -146,6 +146,7 @@ def load_runs(client: MlflowClient, experiment: str) -> pd.DataFrame:
                 "error": t.get(tr.TAG_ERROR, ""),
                 # runs from before the tag existed were evaluated on the test layouts
                 "layout_set": t.get(tr.TAG_LAYOUT_SET, "test"),
+                "lever": t.get(tr.TAG_LEVER, ""),
                 **run.data.metrics,
             })
         token = page.token
@@ -629,6 +630,86 @@ def _store_label(uri: str) -> str:
     return f"`{uri}`"
 
 
+# --- the lever table ----------------------------------------------------------------------------
+
+
+def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
+                baseline: str = "baseline") -> pd.DataFrame:
+    """One row per (lever, model, motion) from the runs tagged ``dava.lever`` and evaluated on
+    ``layout_set`` (FINISHED, with success metrics; the newest per lever, model and seed):
+    per-seed counts, the pooled count, and against the ``baseline`` lever of the same model
+    the difference of the pooled rates, its Newcombe interval and one-sided Fisher p-values
+    (``above``/``below`` at p < 0.05, else ``≈``)."""
+    ok = runs[(runs["status"] == "FINISHED") & (runs["lever"].astype(str) != "")
+              & (runs.get("layout_set", "test") == layout_set)]
+    ok = ok[[_has_success(r) for _, r in ok.iterrows()]] if len(ok) else ok
+    ok = ok.sort_values("start_time", ascending=False).drop_duplicates(
+        ["lever", "model", "seed"])
+    pooled: dict[tuple[str, str, str], tuple[int, int, list[str], list[str]]] = {}
+    for (lever, model), sub in ok.groupby(["lever", "model"]):
+        sub = sub.sort_values("seed")
+        for motion, _ in ROWS:
+            kc, nc = tr.success_metric(motion, "count"), tr.success_metric(motion, "trials")
+            if kc not in sub:
+                continue
+            has = sub[sub[kc].notna()]
+            if has.empty:
+                continue
+            ks = [int(round(v)) for v in has[kc]]
+            ns = [int(round(v)) for v in has[nc]]
+            pooled[(str(lever), str(model), motion)] = (
+                sum(ks), sum(ns), [f"{k}/{n}" for k, n in zip(ks, ns, strict=True)],
+                [str(int(x)) for x in has["seed"]])
+    rows = []
+    for (lever, model, motion), (k, n, per_seed, seeds) in sorted(pooled.items()):
+        row: dict[str, object] = dict(lever=lever, model=model, motion=motion,
+                                      seeds=" ".join(seeds), per_seed=" ".join(per_seed),
+                                      count=k, trials=n, rate=k / n)
+        base = pooled.get((baseline, model, motion))
+        if base is not None and lever != baseline:
+            kb, nb = base[0], base[1]
+            lo, hi = newcombe_interval(k, n, kb, nb)
+            pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
+            row.update(diff_vs_baseline=k / n - kb / nb, diff_low=lo, diff_high=hi,
+                       p_above_baseline=pa, p_below_baseline=pb,
+                       vs_baseline=_verdict(pa, pb, baseline))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def write_lever_table(client: MlflowClient, experiment: str, out: Path,
+                      layout_set: str = "selection", baseline: str = "baseline") -> Path:
+    """``<out>/<experiment>-levers/levers.{md,csv}`` from the experiment's lever runs."""
+    frame = lever_frame(load_runs(client, experiment), layout_set, baseline)
+    if frame.empty:
+        raise ReportError(f"experiment {experiment!r} has no FINISHED run tagged with a lever "
+                          f"(tracking.lever=...) on the {layout_set} layouts")
+    folder = Path(out) / f"{tr._slug(experiment)}-levers"
+    folder.mkdir(parents=True, exist_ok=True)
+    frame.to_csv(folder / "levers.csv", index=False)
+    labels = dict(COLUMNS)
+    table = pd.DataFrame({
+        "lever": frame["lever"], "model": frame["model"].map(lambda m: labels.get(m, m)),
+        "motion": frame["motion"], "seeds": frame["seeds"], "per seed": frame["per_seed"],
+        "pooled": [f"{k}/{n}" for k, n in zip(frame["count"], frame["trials"], strict=True)],
+        f"vs {baseline}": [
+            (f"{r.vs_baseline} ({r.diff_vs_baseline:+.0%}, [{r.diff_low:+.0%}, "
+             f"{r.diff_high:+.0%}])") if isinstance(getattr(r, "vs_baseline", None), str)
+            else EMPTY for r in frame.itertuples()],
+    }).set_index("lever")
+    stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    commits = sorted({str(c) for c in load_runs(client, experiment)["commit"] if str(c)})
+    md = [f"# Levers — experiment `{experiment}`, {layout_set} layouts", "",
+          f"Generated {stamp} by `dava-report --levers` from the runs tagged `dava.lever` "
+          f"(`tracking.lever=NAME`). Counts per seed and pooled; against the `{baseline}` "
+          "lever of the same model: the difference of the pooled rates with its 95% Newcombe "
+          f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise. A lever "
+          "is taken only when it holds over three seeds.", "",
+          _md_table(table), "", f"- Commit(s): {', '.join(commits) or '(none recorded)'}", ""]
+    (folder / "levers.md").write_text("\n".join(md))
+    return folder / "levers.md"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``dava-report --experiment NAME [--out reports/] [--tracking-uri URI]``."""
     parser = argparse.ArgumentParser(prog="dava-report", description=__doc__.splitlines()[0])
@@ -637,14 +718,33 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="report root (default: <repo>/reports)")
     parser.add_argument("--tracking-uri", default=None,
                         help="default: $MLFLOW_TRACKING_URI, else sqlite under the repo")
-    parser.add_argument("--layout-set", choices=("test", "selection"), default="test",
-                        help="report the runs evaluated on these layouts (default test; "
-                             "selection reports go to reports/<experiment>-selection/)")
+    parser.add_argument("--layout-set", choices=("test", "selection"), default=None,
+                        help="report the runs evaluated on these layouts (default: test for "
+                             "Table I, selection for --levers; a selection Table I goes to "
+                             "reports/<experiment>-selection/)")
+    parser.add_argument("--levers", action="store_true",
+                        help="write the lever table (reports/<experiment>-levers/levers.md) "
+                             "from the runs tagged tracking.lever=NAME instead of Table I; "
+                             "default layout set: selection")
+    parser.add_argument("--baseline", default="baseline",
+                        help="the lever the others are compared with (--levers; default "
+                             "baseline)")
     args = parser.parse_args(argv)
+    if args.levers:
+        try:
+            client = tr.connect(args.tracking_uri)
+            path = write_lever_table(client, args.experiment,
+                                     args.out or tr.repo_root() / "reports",
+                                     args.layout_set or "selection", args.baseline)
+        except (ReportError, tr.TrackingError) as exc:
+            print(f"dava-report: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"dava-report: wrote {path} and levers.csv")
+        return 0
     try:
         client = tr.connect(args.tracking_uri)
         files = write_report(client, args.experiment, args.out or tr.repo_root() / "reports",
-                             layout_set=args.layout_set)
+                             layout_set=args.layout_set or "test")
     except (ReportError, tr.TrackingError) as exc:
         print(f"dava-report: error: {exc}", file=sys.stderr)
         return 2

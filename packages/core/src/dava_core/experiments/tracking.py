@@ -73,8 +73,8 @@ TAG_DATASET_CHECKSUM = "dava.dataset_checksum"
 TAG_GIT_COMMIT = "mlflow.source.git.commit"  # the UI's own commit column
 TAG_GIT_DIRTY = "dava.git_dirty"
 TAG_ERROR = "dava.error"
-TAG_LAYOUT_SET = "dava.layout_set"
-TAG_LEVER = "dava.lever"  # the lever a run measures (tracking.lever)  # test | selection (dava_core.evaluation.layout_sets)
+TAG_LAYOUT_SET = "dava.layout_set"  # test | selection (dava_core.evaluation.layout_sets)
+TAG_LEVER = "dava.lever"  # the lever a run measures (tracking.lever)
 TAG_RUN_NAME = "mlflow.runName"
 
 # Config keys (top-level, or dotted paths) that do not change a result: excluded from the
