@@ -181,3 +181,28 @@ def test_subclass_contract_minimal_model() -> None:
     assert nxt.shape == (3, J) and info == {}
     with pytest.raises(ValueError, match="already registered"):
         register_model("test_last", lambda **kw: None)
+
+
+def test_joint_feedback_feeds_the_mix_of_measured_joints_and_the_previous_command(
+        trained) -> None:
+    """joint_feedback a: step t sees a x measured + (1 - a) x the command of step t - 1; the
+    first step after a reset sees the measured joints. Checked against a plain policy fed the
+    mixed joints by hand."""
+    ckpt, data = trained
+    ep = _episode(data, 0)
+    a = 0.25
+    filtered = load_policy(ckpt, joint_feedback=a)
+    plain = load_policy(ckpt)
+    for run in range(2):  # a reset forgets the previous command
+        filtered.reset(1), plain.reset(1)
+        previous = None
+        for t in range(5):
+            measured = ep.joint[t][None]
+            fed = measured if previous is None else (
+                a * measured.astype(np.float64) + (1 - a) * previous).astype(np.float32)
+            got, _ = filtered.step(ep.image[t][None], measured)
+            want, _ = plain.step(ep.image[t][None], fed)
+            np.testing.assert_array_equal(got, want)
+            previous = got.astype(np.float64)
+    with pytest.raises(ValueError, match=r"joint_feedback must be in \[0, 1\]"):
+        load_policy(ckpt, joint_feedback=1.5)

@@ -165,6 +165,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=30, help="trials advanced together (30)")
     p.add_argument("--record-states", action="store_true", help="save LSTM states per step")
     p.add_argument("--device", default="cpu", help="torch device of the policy (cpu)")
+    p.add_argument("--joint-feedback", type=float, default=1.0, metavar="A",
+                   help="closed-loop input filter: the model sees A x measured joints + "
+                        "(1 - A) x its previous command (1: the measured joints; default)")
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -206,7 +209,8 @@ def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, in
     ckpt = args.checkpoint
     if args.run_id:
         ckpt = download_checkpoint(args.run_id, tmp, args.artifact_path, args.tracking_uri)
-    policy = load_policy(ckpt, device=args.device, joint_dim=JOINT_DIM)
+    policy = load_policy(ckpt, device=args.device, joint_dim=JOINT_DIM,
+                         joint_feedback=args.joint_feedback)
     return policy, policy.image_size
 
 
@@ -234,6 +238,9 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
         raise EvalInputError(f"unknown motion(s) {unknown}; valid motions: {', '.join(MOTIONS)}")
     if args.trials < 1 or args.batch_size < 1 or args.videos < 0:
         raise EvalInputError("--trials and --batch-size must be >= 1, --videos >= 0")
+    if not 0.0 <= args.joint_feedback <= 1.0:
+        raise EvalInputError(f"--joint-feedback {args.joint_feedback}: must be in [0, 1] "
+                             "(1 = the measured joints)")
     motions = list(args.motions)
     layouts = None
     if args.layouts and args.layout_set != "test":

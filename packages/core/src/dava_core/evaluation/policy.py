@@ -11,6 +11,11 @@
 
 Normalisation (the training split's statistics, carried in the checkpoint) is applied on the
 way in and undone on the way out, in float64.
+
+``joint_feedback`` (eval.joint_feedback, ``dava-eval --joint-feedback``) is a closed-loop input
+filter, eipl's against drift: the model sees ``a x measured joints + (1 - a) x its own previous
+command`` (raw units; the first step sees the measured joints). 1 (the default) = the measured
+joints, as in training's teacher forcing.
 """
 
 from __future__ import annotations
@@ -58,7 +63,13 @@ class StepModel(Protocol):
 class ModelPolicy:
     """Wraps a trained :class:`SequenceLightningModule` as a :class:`Policy` (no grad, eval)."""
 
-    def __init__(self, module: SequenceLightningModule, device: str | torch.device = "cpu") -> None:
+    def __init__(self, module: SequenceLightningModule, device: str | torch.device = "cpu",
+                 joint_feedback: float = 1.0) -> None:
+        if not 0.0 <= float(joint_feedback) <= 1.0:
+            raise ValueError(f"joint_feedback must be in [0, 1] (1 = the measured joints), got "
+                             f"{joint_feedback}")
+        self.joint_feedback = float(joint_feedback)
+        self._previous: np.ndarray | None = None
         self.device = torch.device(device)
         self.module = module.to(self.device).eval()
         self.model: StepModel = module.model
@@ -75,6 +86,7 @@ class ModelPolicy:
 
     def reset(self, batch_size: int) -> None:
         self._batch = int(batch_size)
+        self._previous = None
         with torch.no_grad():
             self._state = self.model.init_state(self._batch)
 
@@ -95,10 +107,14 @@ class ModelPolicy:
              ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         image, joint = np.asarray(image), np.asarray(joint)
         self._check(image, joint)
+        if self.joint_feedback < 1.0 and self._previous is not None:
+            a = self.joint_feedback
+            joint = (a * joint.astype(np.float64) + (1 - a) * self._previous).astype(np.float32)
         img, jn = self.normalizer.model_inputs(image, joint)
         out, self._state = self.model.step(img.to(self.device), jn.to(self.device), self._state)
         next_norm = out["joint"].detach().cpu().numpy()
         next_raw = self.normalizer.denormalize_joint_np(next_norm).astype(np.float32)
+        self._previous = next_raw.astype(np.float64)
         info = {k: v.detach().cpu().numpy() for k, v in out.items() if k not in _NOT_INFO}
         if "state" in out:  # every LSTM's h and c, (B, S): the rollout can record them
             info["state/lstm"] = out["state"].detach().cpu().numpy()
@@ -160,11 +176,12 @@ def _moved(class_path: str | None) -> str | None:
 
 
 def load_policy(ckpt_path: str | os.PathLike[str], device: str | torch.device = "cpu",
-                joint_dim: int | None = None) -> ModelPolicy:
-    """Checkpoint -> :class:`ModelPolicy`. ``joint_dim``: the robot's, checked if given."""
+                joint_dim: int | None = None, joint_feedback: float = 1.0) -> ModelPolicy:
+    """Checkpoint -> :class:`ModelPolicy`. ``joint_dim``: the robot's, checked if given;
+    ``joint_feedback``: the closed-loop input filter (1 = the measured joints)."""
     module = load_module(ckpt_path, map_location="cpu")
     if joint_dim is not None and module.joint_dim != joint_dim:
         raise CheckpointError(f"checkpoint {ckpt_path} was trained on {module.joint_dim} joints, "
                               f"the robot has {joint_dim}; use a checkpoint trained on a dataset "
                               "of this robot")
-    return ModelPolicy(module, device)
+    return ModelPolicy(module, device, joint_feedback=joint_feedback)

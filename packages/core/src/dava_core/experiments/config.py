@@ -186,6 +186,9 @@ class EvalConfig:
     record_videos: int = 2  # videos per motion, with attention overlays
     batch_size: int = 30  # trials advanced together (one batched policy.step per control step)
     checkpoint: str = "last"  # the primary number is the last checkpoint, never the best
+    # closed-loop input filter: the model sees a x measured joints + (1 - a) x its previous
+    # command (dava_core.evaluation.policy); 1 = the measured joints, as in teacher forcing
+    joint_feedback: float = 1.0
     # the success curve during training (dava_core.evaluation.success_curve): every K epochs, this
     # many trials per motion at validation layouts; 0 = off
     curve_every_n_epochs: int = 0
@@ -330,6 +333,9 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     _positive(cfg.eval.curve_trials_per_motion, "eval.curve_trials_per_motion")
     _positive(cfg.eval.attention_probe_every_n_epochs, "eval.attention_probe_every_n_epochs",
               allow_zero=True)
+    if not 0.0 <= float(cfg.eval.joint_feedback) <= 1.0:
+        raise ConfigError(f"eval.joint_feedback={cfg.eval.joint_feedback}: must be in [0, 1] "
+                          "(1 = the measured joints, as in training)")
     if cfg.eval.checkpoint != "last":
         raise ConfigError(f"eval.checkpoint={cfg.eval.checkpoint!r}: only 'last' is evaluated "
                           "(DESIGN: the primary number is the last checkpoint, never the best)")
