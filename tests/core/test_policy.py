@@ -193,7 +193,7 @@ def test_joint_feedback_feeds_the_mix_of_measured_joints_and_the_previous_comman
     a = 0.25
     filtered = load_policy(ckpt, joint_feedback=a)
     plain = load_policy(ckpt)
-    for run in range(2):  # a reset forgets the previous command
+    for _ in range(2):  # a reset forgets the previous command
         filtered.reset(1), plain.reset(1)
         previous = None
         for t in range(5):

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from dava_core.experiments import config as dc
+from dava_core.experiments import tracking as tr
 from dava_sim.dataset import Episode, write_dataset
 from hydra import compose, initialize_config_dir, initialize_config_module
 from hydra.core.hydra_config import HydraConfig
@@ -219,3 +220,22 @@ def test_unknown_model_group_lists_the_options() -> None:
             compose("config", ["trainer.max_epochs=many"])  # the schema types every key
         with pytest.raises(ConfigCompositionException, match="model.dropout"):
             compose("config", ["model.dropout=0.1"])  # unknown keys are refused
+
+
+def test_precision_auto_is_settled_before_the_cell_is_named(tmp_path: Path) -> None:
+    """The quick preset asks for auto; resolve_runtime writes what this machine computes in
+    into the config (so the config hash, the params and the run say it); a wrong value is a
+    ConfigError naming the key."""
+    from dava_core.training.precision import resolve_precision
+
+    cfg = _compose("config", ["experiment=quick"], tmp_path)
+    assert cfg.trainer.precision == "auto"
+    dc.validate(cfg, check_dataset=False)
+    cfg = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
+    before = tr.config_hash(cfg)
+    dc.resolve_runtime(cfg)
+    assert cfg.trainer.precision == resolve_precision("auto", "cpu") != "auto"
+    assert tr.config_hash(cfg) != before
+    bad = _compose("config", ["trainer.precision=bf17"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="trainer.precision='bf17': valid: auto"):
+        dc.validate(bad, check_dataset=False)

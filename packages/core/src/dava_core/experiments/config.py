@@ -163,7 +163,7 @@ class TrainerConfig:
     gradient_clip_val: float | None = None
     accelerator: str = "auto"
     devices: int = 1
-    precision: str = "32-true"
+    precision: str = "32-true"  # auto: bf16-mixed where native, else 32-true (resolved at start)
     deterministic: bool = True
     val_every_n_epochs: int = 10
     checkpoint_every_n_epochs: int = 50
@@ -333,6 +333,12 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     _positive(cfg.eval.curve_trials_per_motion, "eval.curve_trials_per_motion")
     _positive(cfg.eval.attention_probe_every_n_epochs, "eval.attention_probe_every_n_epochs",
               allow_zero=True)
+    from dava_core.training.precision import PRECISIONS
+
+    if str(cfg.trainer.precision) not in PRECISIONS:
+        raise ConfigError(f"trainer.precision={cfg.trainer.precision!r}: valid: "
+                          f"{', '.join(PRECISIONS)} (auto: bf16 autocast where the hardware has "
+                          "it natively, else fp32)")
     if not 0.0 <= float(cfg.eval.joint_feedback) <= 1.0:
         raise ConfigError(f"eval.joint_feedback={cfg.eval.joint_feedback}: must be in [0, 1] "
                           "(1 = the measured joints, as in training)")
@@ -423,6 +429,16 @@ def module_kwargs(m: Any) -> tuple[dict[str, Any], dict[str, Any]]:
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"model {name!r}: {exc}") from None
     return model, loss
+
+
+def resolve_runtime(cfg: Any) -> None:
+    """Settle what depends on the machine in ``cfg`` itself, before its hash names the cell:
+    ``trainer.precision=auto`` becomes ``bf16-mixed`` where bf16 is native, else ``32-true``
+    (:mod:`dava_core.training.precision`), so that a run says what it computed in."""
+    from dava_core.training.precision import resolve_precision
+
+    cfg.trainer.precision = resolve_precision(str(cfg.trainer.precision),
+                                              str(cfg.trainer.accelerator))
 
 
 def check_dataset_matches(cfg: Any) -> dict[str, Any]:

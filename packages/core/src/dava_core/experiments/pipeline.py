@@ -20,6 +20,7 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
                     ) -> tuple[Path, Any]:
     """Train ``cfg.model`` on ``cfg.data`` with ``cfg.trainer``; checkpoints under
     ``out_dir/checkpoints``. Returns (path of the last checkpoint, the Lightning trainer)."""
+    from dava_core.training.precision import resolve_precision
     from dava_core.training.train import fit_model
 
     model, loss = dc.module_kwargs(cfg.model)
@@ -39,7 +40,8 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
         val_every_n_epochs=int(t.val_every_n_epochs), accelerator=str(t.accelerator),
         devices=int(t.devices), logger=logger, callbacks=list(callbacks),
         progress_bar=progress_bar,
-        trainer_kwargs={"deterministic": bool(t.deterministic), "precision": str(t.precision)},
+        trainer_kwargs={"deterministic": bool(t.deterministic),
+                        "precision": resolve_precision(str(t.precision), str(t.accelerator))},
         ckpt_path=ckpt_path,
     )
 

@@ -114,6 +114,7 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
     """One cell; returns its success metrics (None when skipped: FINISHED, or trained by
     another live sweep)."""
     check(cfg)
+    dc.resolve_runtime(cfg)  # trainer.precision=auto -> what this machine computes natively
     if cfg.torch_threads:
         import torch
 

@@ -3,7 +3,8 @@
 # The recipe (docs/models.md, "Training recipe"; every lever measured there): command labels,
 # the quick dataset (`make collect`: 24 demonstrations per motion, 3 cm position jitter), the
 # picking episodes taken three times per epoch, Adam lr 3e-3 annealed by a cosine to 3e-5, gradient
-# clipping at 1, bf16 autocast (this CPU has AMX-bf16), batches of equal-length episodes, image
+# clipping at 1, bf16 autocast where the CPU has it natively (trainer.precision=auto; fp32
+# elsewhere: emulated bf16 is 7x slower, dava_core.training.precision), batches of equal-length episodes, image
 # augmentation, input-joint noise 0.01, joint dropout 0.7 (a sequence's input joints held at its
 # first frame: the motion must be read from the image), image hold 0.5 over 1..10 steps (a
 # sequence's input images held at its first frame: the start must be chosen from it; not for
@@ -38,7 +39,7 @@ trainer:
   lr_schedule: cosine
   lr_min_ratio: 0.01
   gradient_clip_val: 1.0
-  precision: bf16-mixed
+  precision: auto  # bf16 autocast where native (AMX-bf16, AVX512-BF16), else fp32
   accelerator: cpu
   val_every_n_epochs: 10
   checkpoint_every_n_epochs: 10

@@ -8,7 +8,7 @@ optimizer: adam
 gradient_clip_val: null
 accelerator: auto
 devices: 1
-precision: 32-true      # bf16-mixed: autocast (CPUs with AMX-bf16 train ~1.4-3x faster)
+precision: 32-true      # bf16-mixed: autocast; auto: bf16 where native (AMX-bf16), else fp32
 deterministic: true
 val_every_n_epochs: 10
 checkpoint_every_n_epochs: 50

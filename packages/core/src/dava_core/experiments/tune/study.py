@@ -141,6 +141,7 @@ class Tuner:
         tuned = self.trial_overrides(trial)
         cfg = compose(merge_overrides(spec.overrides, self.extra, tuned), out)
         dc.validate(cfg)
+        dc.resolve_runtime(cfg)
         if cfg.torch_threads:
             import torch
 
