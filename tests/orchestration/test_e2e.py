@@ -81,6 +81,7 @@ def smoke(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     wall = time.perf_counter() - t0
     print(f"\nsmoke pipeline (collect + sweep of 7 cells + report): {wall:.0f} s")
     return {"home": home, "sweep_dir": _newest_sweep(home), "wall_s": wall,
+            "sweep_stderr": sweep.stderr,
             "client": tr.connect(f"sqlite:///{home / 'mlruns' / 'mlflow.db'}")}
 
 
@@ -104,8 +105,16 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
     for model in dc.SWEEP_MODELS:  # each job's own Hydra record and log (a worker runs several)
         (job,) = sweep_dir.glob(f"*_{cells.run_name(model, 0)}")
         assert f"model={model}" in (job / ".hydra" / "overrides.yaml").read_text()
-        seeded = (job / "train_app.log").read_text().count("Seed set to")
+        log = (job / "train_app.log").read_text()
+        seeded = log.count("Seed set to")
         assert seeded == (0 if model in dc.REFERENCES else 1), (job.name, seeded)  # its own only
+        assert "litlogger" not in log, job.name  # no third-party adverts
+    # one line per message on the terminal: Lightning's records once, in Hydra's format, and no
+    # warning from a library about its own use of torch
+    terminal = str(smoke["sweep_stderr"])
+    assert terminal.count("GPU available: False") == len(dc.SWEEP_MODELS) - len(dc.REFERENCES)
+    assert "INFO: " not in terminal and "litlogger" not in terminal
+    assert "LeafSpec" not in terminal
 
     exp = client.get_experiment_by_name(EXPERIMENT).experiment_id
     runs = {r.info.run_name: r for r in client.search_runs([exp])}

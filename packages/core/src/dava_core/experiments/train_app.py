@@ -44,6 +44,7 @@ from dava_core.evaluation.mean_plan import PLAN_FILE as MEAN_PLAN_FILE
 from dava_core.experiments import cells
 from dava_core.experiments import config as dc
 from dava_core.experiments import tracking as tr
+from dava_core.experiments.app_logging import tidy_library_logging
 from dava_core.experiments.output_dir import OutputDirBusy, claim_output_dir, record_hydra_run
 from dava_core.experiments.pipeline import evaluate_from_config, fit_from_config, policy_from_config
 
@@ -128,6 +129,7 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
             raise
         raise SystemExit(2) from None
     record_hydra_run(out, cfg)  # .hydra/ and the log, now that the folder is this run's
+    tidy_library_logging()  # one line per message, no third-party adverts
     resolved = out / "resolved_config.yaml"
     resolved.write_text(OmegaConf.to_yaml(cfg, resolve=True))
     name, seed = str(cfg.model.name), int(cfg.seed)
