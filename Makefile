@@ -42,6 +42,8 @@ QUICK_COLLECT = --jitter 0.03 --demos-per-layout 2 --seed 1
 # commit (the report then uses the newest FINISHED run per cell: a table of one commit).
 TABLE_PRESET ?= quick
 TABLE_OVERRIDES ?=
+# `make table SEEDS=0,1,2`: the three seeds a committed table needs (3 to 4 hours on 2 cores)
+SEEDS ?= 0
 TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
 COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --image-size 32
 COLLECT_quick = --out "$$home/data/quick.h5" $(QUICK_COLLECT)
@@ -58,7 +60,7 @@ table: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
 	$(BIN)/dava-collect $(TABLE_COLLECT) --skip-existing --quiet || exit $$?; \
 	$(BIN)/dava-train --multirun --config-dir sweeps --config-name table1 \
-	  experiment=$(TABLE_PRESET) seed=0 $(TABLE_OVERRIDES); status=$$?; \
+	  experiment=$(TABLE_PRESET) seed=$(SEEDS) $(TABLE_OVERRIDES); status=$$?; \
 	$(BIN)/dava-view $(TABLE_DATA) --sheet "$$home/reports/dataset/contact_sheet_$(TABLE_PRESET).png" || exit $$?; \
 	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \
 	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \
