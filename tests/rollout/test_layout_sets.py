@@ -105,3 +105,30 @@ def test_dava_eval_runs_the_selection_set(tmp_path: Path) -> None:
     got = _positions([Layout.from_dict(json.loads(v)) for v in trials["layout"]])
     np.testing.assert_allclose(got, want, atol=1e-9)
     assert trials["success"].sum() == 2
+
+
+def test_dava_eval_tracks_an_eval_time_lever(tmp_path: Path) -> None:
+    """--track records the evaluation as a FINISHED MLflow run tagged with its lever and layout
+    set, which the lever table reads; --lever without --track is refused before any trial."""
+    from dava_core.experiments import report
+    from dava_core.experiments import tracking as tr
+
+    data = collect(CollectConfig(out=tmp_path / "d.h5", seed=1, limit=1, val_per_motion=1,
+                                 image_size=32), progress=False)
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    common = ["--mean-plan", str(data), "--layout-set", "selection", "--trials", "2",
+              "--motions", "picking", "--videos", "0", "--quiet", "--tracking-uri", uri]
+    assert eval_main([*common, "--out", str(tmp_path / "a"), "--lever", "x"]) == 2
+    assert not (tmp_path / "a").exists()
+    assert eval_main([*common, "--out", str(tmp_path / "b"), "--track", "lev",
+                      "--lever", "baseline"]) == 0
+    client = tr.connect(uri)
+    (run,) = client.search_runs([client.get_experiment_by_name("lev").experiment_id])
+    assert run.info.status == "FINISHED"
+    assert run.data.tags[tr.TAG_LEVER] == "baseline"
+    assert run.data.tags[tr.TAG_LAYOUT_SET] == "selection"
+    assert run.data.tags[tr.TAG_MODEL] == "mean_plan"
+    assert run.data.metrics["success/picking/trials"] == 2
+    frame = report.lever_frame(report.load_runs(client, "lev"))
+    assert frame[["lever", "model", "motion", "trials"]].values.tolist() == [
+        ["baseline", "mean_plan", "picking", 2]]

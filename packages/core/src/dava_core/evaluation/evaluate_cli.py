@@ -7,6 +7,8 @@
     dava-eval --expert --out eval/expert                       # the reference column
     dava-eval --mean-plan data/quick.h5 --out eval/mean_plan   # the blind reference
     dava-eval --run-id 3f2a... --layout-set selection --data data/quick.h5   # choose levers here
+    dava-eval --run-id 3f2a... --layout-set selection --data data/quick.h5 --joint-feedback 0.5 \
+        --track levers-quick --lever joint_feedback_0.5   # an eval-time lever, as an MLflow run
     dava-eval --checkpoint last.ckpt --layouts held_out.yaml --motions dragging
     dava-eval --checkpoint last.ckpt --layouts rake.yaml   # written by dava-layouts --motion M:
                                                            # evaluated for M only
@@ -170,7 +172,39 @@ def _build_parser() -> argparse.ArgumentParser:
                         "(1 - A) x its previous command (1: the measured joints; default)")
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--track", metavar="EXPERIMENT",
+                   help="also record the result as a FINISHED MLflow run in EXPERIMENT (model "
+                        "and seed from --run-id's run, or the reference named), tagged with "
+                        "--lever and the layout set, for dava-report --levers")
+    p.add_argument("--lever", help="the lever this evaluation measures (tag dava.lever; "
+                                   "with --track)")
     return p
+
+
+def track_result(args: argparse.Namespace, result: EvalResult) -> str:
+    """Record ``result`` as a FINISHED run of ``args.track`` (see ``--track``); its id."""
+    from dava_core.experiments import cells
+    from dava_core.experiments import tracking as tr
+
+    client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
+    model, seed, tags = ("expert", "0", {}) if args.expert else ("mean_plan", "0", {})
+    if args.run_id:
+        src = client.get_run(args.run_id).data.tags
+        model, seed = src.get(tr.TAG_MODEL, "unknown"), src.get(tr.TAG_SEED, "")
+        tags = {"dava.source_run": args.run_id, tr.TAG_PRESET: src.get(tr.TAG_PRESET, ""),
+                tr.TAG_DATASET_CHECKSUM: src.get(tr.TAG_DATASET_CHECKSUM, "")}
+    elif args.checkpoint is not None:
+        model, seed, tags = "checkpoint", "", {"dava.checkpoint": str(args.checkpoint)}
+    commit, dirty = tr.git_state()
+    exp = tr.get_or_create_experiment(client, args.track)
+    run = client.create_run(exp, run_name=f"{model}-s{seed}/eval", tags={
+        tr.TAG_MODEL: model, tr.TAG_SEED: seed, tr.TAG_LAYOUT_SET: args.layout_set,
+        tr.TAG_GIT_COMMIT: commit, tr.TAG_GIT_DIRTY: str(dirty).lower(),
+        **({tr.TAG_LEVER: args.lever} if args.lever else {}), **tags})
+    client.log_param(run.info.run_id, "eval.joint_feedback", str(args.joint_feedback))
+    tr.log_metrics(client, run.info.run_id, {**result.metrics(), **result.failure_metrics()})
+    cells.finish_run(client, run.info.run_id)
+    return str(run.info.run_id)
 
 
 def _horizons(specs: Sequence[str] | None, motions: Sequence[str]) -> dict[str, int]:
@@ -238,6 +272,11 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
         raise EvalInputError(f"unknown motion(s) {unknown}; valid motions: {', '.join(MOTIONS)}")
     if args.trials < 1 or args.batch_size < 1 or args.videos < 0:
         raise EvalInputError("--trials and --batch-size must be >= 1, --videos >= 0")
+    if args.lever and not args.track:
+        raise EvalInputError("--lever tags a tracked run: give --track EXPERIMENT too")
+    if args.track and args.layouts:
+        raise EvalInputError("--track records seeded layout sets only (--layout-set); a "
+                             "--layouts file is not a set the lever table can compare")
     if not 0.0 <= args.joint_feedback <= 1.0:
         raise EvalInputError(f"--joint-feedback {args.joint_feedback}: must be in [0, 1] "
                              "(1 = the measured joints)")
@@ -270,6 +309,13 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
 def main(argv: Sequence[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
     from dava_core.evaluation.policy import CheckpointError
+    if args.track:  # the store must take the result: checked before any trial runs
+        from dava_core.experiments import tracking as tr
+        try:
+            tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
+        except tr.TrackingError as exc:
+            print(f"dava-eval: error: --track {args.track}: {exc}", file=sys.stderr)
+            return 2
     try:
         result = evaluate_from_args(args)
     except (CheckpointError, LayoutError, EvalInputError) as exc:
@@ -279,6 +325,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{m:12s} {k:3d}/{n:<3d} ({k / n:.0%})")
     print(f"dava-eval: wrote {args.out / 'trials.csv'} and {args.out / 'metrics.json'} "
           f"({result.wall_s:.0f} s)")
+    if args.track:
+        from dava_core.experiments.tracking import TrackingError
+        try:
+            run_id = track_result(args, result)
+        except TrackingError as exc:
+            print(f"dava-eval: error: {exc} (the results above are in {args.out})",
+                  file=sys.stderr)
+            return 2
+        print(f"dava-eval: recorded run {run_id} in experiment {args.track!r}")
     return 0
 
 
