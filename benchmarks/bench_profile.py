@@ -81,7 +81,6 @@ def _timed(fn) -> float:
 def profile_model(name: str) -> None:
     from dava_core.analysis.attention_targets import AttentionProbeCallback
     from dava_core.evaluation.success_curve import SuccessCurveCallback
-
     from dava_core.training.precision import resolve_precision
 
     with tempfile.TemporaryDirectory() as tmp:
