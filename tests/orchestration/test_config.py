@@ -155,6 +155,29 @@ def test_the_expert_needs_no_dataset_and_takes_no_model_keys(tmp_path: Path) -> 
         dc.validate(cfg, check_dataset=False)
 
 
+def test_the_blind_reference_needs_its_dataset_and_takes_no_model_keys(tmp_path: Path) -> None:
+    """The mean plan is the dataset's: a missing file stops it at start-up, naming data.path;
+    the expert on the selection set needs the dataset too (its collection seed seeds the set)."""
+    cfg = _compose("config", ["model=mean_plan", "data.path=/nonexistent.h5"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="dataset file /nonexistent.h5 does not exist"):
+        dc.validate(cfg)
+    cfg = _compose("config", ["model=mean_plan", "model.heads=4"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="model 'mean_plan' takes no model.\\* keys"):
+        dc.validate(cfg, check_dataset=False)
+    cfg = _compose("config", ["model=expert", "data.path=/nonexistent.h5",
+                              "eval.layout_set=selection"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="eval.layout_set=selection is seeded by the "
+                                             "dataset's collection seed"):
+        dc.validate(cfg)
+    cfg = _compose("config", ["eval.layout_set=validation"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="eval.layout_set='validation': valid: test, "
+                                             "selection"):
+        dc.validate(cfg, check_dataset=False)
+    cfg = _compose("config", ["eval.joint_feedback=1.5"], tmp_path)
+    with pytest.raises(dc.ConfigError, match=r"eval.joint_feedback=1.5: must be in \[0, 1\]"):
+        dc.validate(cfg, check_dataset=False)
+
+
 def test_threads_are_divided_among_jobs() -> None:
     assert dc.threads_per_job(2, cpus=16) == 8
     assert dc.threads_per_job(3, cpus=2) == 1
