@@ -183,7 +183,6 @@ def _build_parser() -> argparse.ArgumentParser:
 
 def track_result(args: argparse.Namespace, result: EvalResult) -> str:
     """Record ``result`` as a FINISHED run of ``args.track`` (see ``--track``); its id."""
-    from dava_core.experiments import cells
     from dava_core.experiments import tracking as tr
 
     client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
@@ -203,7 +202,7 @@ def track_result(args: argparse.Namespace, result: EvalResult) -> str:
         **({tr.TAG_LEVER: args.lever} if args.lever else {}), **tags})
     client.log_param(run.info.run_id, "eval.joint_feedback", str(args.joint_feedback))
     tr.log_metrics(client, run.info.run_id, {**result.metrics(), **result.failure_metrics()})
-    cells.finish_run(client, run.info.run_id)
+    client.set_terminated(run.info.run_id, status="FINISHED")
     return str(run.info.run_id)
 
 
