@@ -157,8 +157,13 @@ def test_each_baseline_has_at_least_the_proposed_models_parameters() -> None:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_training_conv_layout_changes_no_value(name: str) -> None:
-    """The baselines' conv stacks train channels_last too (dava_baselines.conv); under bf16
-    autocast the training outputs and gradients equal the evaluation layout's bit for bit."""
+    """The baselines' conv stacks train channels_last too where that is exact
+    (dava_core.models.encoder.in_conv_layout: bf16 autocast on a CPU with native bf16); in the
+    precision training uses here (``trainer.precision=auto``: that bf16, else fp32; emulated
+    bf16 has no LSTM kernel) the training outputs and gradients equal the evaluation layout's
+    bit for bit."""
+    from dava_core.training.precision import native_bf16
+
     torch.manual_seed(0)
     module = build_module(name, joint_dim=J, model={}, image_size=[64, 64])
     g = torch.Generator().manual_seed(3)
@@ -167,7 +172,7 @@ def test_training_conv_layout_changes_no_value(name: str) -> None:
     for training in (True, False):
         module.train(training)
         module.zero_grad()
-        with torch.autocast("cpu", dtype=torch.bfloat16):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=native_bf16("cpu")):
             out = module(images, joints)
         (out["joint"].float().square().mean() + out["image_pred"].float().mean()).backward()
         results.append((out["joint"].detach(), out["image_pred"].detach(),

@@ -11,9 +11,16 @@ from dava_core.training import precision as pr
     (True, False, "bf16-mixed"), (False, True, "bf16-mixed"), (False, False, "32-true")])
 def test_auto_follows_the_cpu_features(monkeypatch: pytest.MonkeyPatch, amx: bool,
                                        avx512_bf16: bool, want: str) -> None:
+    from dava_core.models.encoder import cpu_has_native_bf16
+
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
-    assert pr.resolve_precision("auto", "cpu") == want
+    cpu_has_native_bf16.cache_clear()  # probed once per process otherwise
+    try:
+        assert pr.resolve_precision("auto", "cpu") == want
+    finally:
+        monkeypatch.undo()
+        cpu_has_native_bf16.cache_clear()
     # an explicit precision is kept whatever the hardware
     assert pr.resolve_precision("bf16-mixed", "cpu") == "bf16-mixed"
     assert pr.resolve_precision("32-true", "cpu") == "32-true"

@@ -7,6 +7,7 @@ FCN1 gives the key K with ``q_dim`` channels per head, FCN2 the feature value V_
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import torch
@@ -51,13 +52,23 @@ class FCN(nn.Module):
 def in_conv_layout(net: nn.Module, x: Tensor, training: bool) -> Tensor:
     """``net(x)`` for ``x`` (B, C, H, W), in the memory layout the convolutions should run in.
 
-    Training: ``x`` made channels_last and the result contiguous again (what reads it then sees
-    the layout it always did). oneDNN's convolutions work in channels_last and copy any other
-    layout in and out at every layer; under bf16 autocast the values are bit for bit the same
-    and a forward + backward of an FCN is ~40% faster (benchmarks/bench_conv_layout.py).
-    Evaluation (fp32, a frame at a time): untouched, since in fp32 a change of layout changes
-    the last bit and the closed loop would no longer replay earlier evaluations exactly.
+    Training under bf16 autocast on a CPU with native bf16 (AMX, AVX512-BF16): ``x`` made
+    channels_last and the result contiguous again (what reads it then sees the layout it always
+    did). oneDNN's convolutions work in channels_last and copy any other layout in and out at
+    every layer; there the values are bit for bit the same and a forward + backward of an FCN is
+    ~40% faster (benchmarks/bench_conv_layout.py). Everywhere else (evaluation, fp32 training,
+    emulated bf16): untouched, since there a change of layout changes the last bits (measured on
+    an AVX2 EPYC: up to 2.5e-3 of a gradient's norm through FCN Attention's spatial softmax),
+    and the trained weights would depend on the layout.
     """
-    if not training:
+    if not (training and torch.is_autocast_enabled("cpu")
+            and torch.get_autocast_dtype("cpu") == torch.bfloat16 and cpu_has_native_bf16()):
         return net(x)
     return net(x.contiguous(memory_format=torch.channels_last)).contiguous()
+
+
+@functools.cache
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes bf16 natively (AMX tiles or AVX512-BF16; torch's probes)."""
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in probes)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import torch
 
+from dava_core.models.encoder import cpu_has_native_bf16
+
 AUTO = "auto"
 PRECISIONS: tuple[str, ...] = (AUTO, "32-true", "bf16-mixed", "16-mixed", "64-true")
 
@@ -22,9 +24,7 @@ def native_bf16(accelerator: str = "cpu") -> bool:
     AMX tiles or AVX512-BF16 (torch's own CPU feature probes)."""
     if accelerator in ("gpu", "cuda", "auto") and torch.cuda.is_available():
         return bool(torch.cuda.is_bf16_supported())
-    cpu = torch.cpu
-    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
-    return any(bool(getattr(cpu, name, lambda: False)()) for name in probes)
+    return cpu_has_native_bf16()
 
 
 def resolve_precision(precision: str, accelerator: str = "cpu") -> str:
