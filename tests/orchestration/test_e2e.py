@@ -109,10 +109,11 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
         seeded = log.count("Seed set to")
         assert seeded == (0 if model in dc.REFERENCES else 1), (job.name, seeded)  # its own only
         assert "litlogger" not in log, job.name  # no third-party adverts
-    # one line per message on the terminal: Lightning's records once, in Hydra's format, and no
-    # warning from a library about its own use of torch
+        # one line per message: Lightning's records once, in Hydra's format
+        assert log.count("GPU available: False") == (0 if model in dc.REFERENCES else 1), job.name
+        assert "INFO: " not in log, job.name
+    # nor on the terminal, and no warning from a library about its own use of torch
     terminal = str(smoke["sweep_stderr"])
-    assert terminal.count("GPU available: False") == len(dc.SWEEP_MODELS) - len(dc.REFERENCES)
     assert "INFO: " not in terminal and "litlogger" not in terminal
     assert "LeafSpec" not in terminal
 
