@@ -77,7 +77,8 @@ def test_report_from_real_runs(tracking_uri: str, tmp_path: Path) -> None:
     assert list(table.columns) == ["Active+Layered", "Vanilla FCN", "FCN Attention",
                                    "Active+Single", "Passive+Layered", "Passive+Single", "Expert",
                                    "Blind (mean plan)"]
-    assert table.loc["Picking (close object)", "Blind (mean plan)"].startswith("15/30 15/30;")
+    # the blind replays the same trials at every seed: shown (and its interval taken) once
+    assert table.loc["Picking (close object)", "Blind (mean plan)"] == "15/30; [33, 67]%"
     assert table.loc["Picking (close object)", "Active+Layered"].startswith(
         "27/30 25/30 28/30; 26.7 ± 1.5; [")
     assert table.loc["Dragging (distant object)", "Expert"].startswith("30/30; [")

@@ -209,10 +209,13 @@ def build_cells(used: pd.DataFrame) -> dict[str, dict[str, Cell | None]]:
                 sub = sub[sub[kc].notna() & sub[nc].notna()]
             else:
                 sub = sub.iloc[0:0]
-            table[motion][model] = (
-                Cell(tuple(int(round(v)) for v in sub[kc]), tuple(int(round(v)) for v in sub[nc]))
-                if len(sub) else None
-            )
+            ks = tuple(int(round(v)) for v in sub[kc])
+            ns = tuple(int(round(v)) for v in sub[nc])
+            if model in REFERENCES and len(set(zip(ks, ns, strict=True))) == 1:
+                # a reference replays the same trials at every seed: one seed's counts, not
+                # the same trials counted again (which would narrow its interval)
+                ks, ns = ks[:1], ns[:1]
+            table[motion][model] = Cell(ks, ns) if len(sub) else None
     return table
 
 
@@ -256,7 +259,8 @@ def newcombe_interval(k1: int, n1: int, k2: int, n2: int, z: float = Z95
 
 def reference_counts(cell: Cell | None) -> tuple[int, int] | None:
     """A reference cell's (k, n) for the comparisons: its first seed's, since a reference
-    replays the same trials at every seed (pooling them would count each trial again)."""
+    replays the same trials at every seed (pooling them would count each trial again;
+    :func:`build_cells` keeps one seed where they agree)."""
     return (cell.counts[0], cell.trials[0]) if cell else None
 
 
