@@ -663,12 +663,12 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
             ns = [int(round(v)) for v in has[nc]]
             pooled[(str(lever), str(model), motion)] = (
                 sum(ks), sum(ns), [f"{k}/{n}" for k, n in zip(ks, ns, strict=True)],
-                [str(int(x)) for x in has["seed"]])
+                [str(int(x)) for x in has["seed"]], list(has["run_id"]))
     rows = []
-    for (lever, model, motion), (k, n, per_seed, seeds) in sorted(pooled.items()):
+    for (lever, model, motion), (k, n, per_seed, seeds, ids) in sorted(pooled.items()):
         row: dict[str, object] = dict(lever=lever, model=model, motion=motion,
                                       seeds=" ".join(seeds), per_seed=" ".join(per_seed),
-                                      count=k, trials=n, rate=k / n)
+                                      count=k, trials=n, rate=k / n, run_ids=" ".join(ids))
         base = pooled.get((baseline, model, motion))
         if base is not None and lever != baseline:
             kb, nb = base[0], base[1]
@@ -709,7 +709,10 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           "lever of the same model: the difference of the pooled rates with its 95% Newcombe "
           f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise. A lever "
           "is taken only when it holds over three seeds.", "",
-          _md_table(table), "", f"- Commit(s): {', '.join(commits) or '(none recorded)'}", ""]
+          _md_table(table), "", f"- Commit(s): {', '.join(commits) or '(none recorded)'}",
+          "- Runs (per seed, in the seeds' order):",
+          *[f"  - {r.lever}, {labels.get(r.model, r.model)}: {r.run_ids}"
+            for r in frame.drop_duplicates(["lever", "model"]).itertuples()], ""]
     (folder / "levers.md").write_text("\n".join(md))
     return folder / "levers.md"
 
