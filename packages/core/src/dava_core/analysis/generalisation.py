@@ -170,7 +170,7 @@ def evaluate_experiment(client: tr.MlflowClient, experiment: str, conditions: li
     commit, dirty = tr.git_state()
     rows = []
     # a reference replays the same policy at every seed: its first seed's run stands for all
-    refs = used["model"].isin([tr.EXPERT, tr.MEAN_PLAN])
+    refs = used["model"].isin(tr.REFERENCES)
     used = pd.concat([used[~refs], used[refs].sort_values("seed").drop_duplicates("model")])
     with tempfile.TemporaryDirectory(prefix="dava-generalise-") as tmp:
         for run in used.itertuples():

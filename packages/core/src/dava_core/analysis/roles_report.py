@@ -31,7 +31,7 @@ from dava_core.analysis.attention_roles import MOTION_TYPES, assign_roles, demo_
 from dava_core.experiments import tracking as tr
 from dava_core.experiments.report import ReportError, _md_table, load_runs, select_runs
 
-NO_ATTENTION = ("vanilla_fcn", tr.EXPERT, tr.MEAN_PLAN)  # the references have no heads
+NO_ATTENTION = ("vanilla_fcn", *tr.REFERENCES)  # the references have no heads
 DEMOS = "demonstrations (teacher-forced)"
 CLOSED_LOOP = "closed loop (test layouts)"
 

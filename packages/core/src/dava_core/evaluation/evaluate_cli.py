@@ -32,7 +32,7 @@ from typing import Any
 
 from dava_sim.layouts import MOTIONS, Layout, LayoutError, load_layout_set
 
-from dava_core.evaluation.layout_sets import LAYOUT_SETS, layout_set
+from dava_core.evaluation.layout_sets import LAYOUT_SETS, dataset_collection_seed, layout_set
 from dava_core.evaluation.results import EvalResult
 from dava_core.evaluation.rollout import JOINT_DIM, run_protocol
 
@@ -249,7 +249,7 @@ def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, in
 
 def _collection_seed(args: argparse.Namespace) -> int:
     """The collection seed of ``--data`` (or the ``--mean-plan`` dataset): the selection set's."""
-    from dava_sim.dataset import DatasetError, read_attrs
+    from dava_sim.dataset import DatasetError
 
     data = args.data or args.mean_plan
     if data is None:
@@ -259,7 +259,7 @@ def _collection_seed(args: argparse.Namespace) -> int:
     if not Path(data).is_file():
         raise EvalInputError(f"--data {data}: no such dataset file")
     try:
-        return int(read_attrs(data).get("seed", 0))
+        return dataset_collection_seed(data)
     except DatasetError as exc:
         raise EvalInputError(f"--data {data}: {exc}") from None
 

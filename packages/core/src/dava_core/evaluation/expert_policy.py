@@ -68,7 +68,7 @@ class ExpertPolicy:
         if joint.shape[0] != len(self._experts):
             raise ValueError(f"batch of {joint.shape[0]} joints, bound to {len(self._experts)} "
                              "envs")
-        if self.replan and self._motion in ("dragging", "consecutive"):
+        if self.replan and self._motion == "dragging":
             for b, (ex, env) in enumerate(zip(self._experts, self._envs, strict=True)):
                 if self._replans[b] < self.max_replans and self._needs_drag(ex, env):
                     ex.replan(env.step_index, ("tool", "park", "drag"))
@@ -81,7 +81,7 @@ class ExpertPolicy:
     def _needs_drag(ex: ScriptedExpert, env: ToolUseEnv) -> bool:
         """The drag's plan is done and held (dragging: nothing left to plan), and the object
         rests on the table outside the close range."""
-        if not ex.plan_done or env.step_index < ex.length - 1 or ex.motion != "dragging":
+        if not ex.plan_done or env.step_index < ex.length - 1:
             return False
         obj = env.privileged()["object"]
         return not CLOSE_RANGE.contains(float(obj[0]), float(obj[1])) and \

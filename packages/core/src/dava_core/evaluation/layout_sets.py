@@ -20,6 +20,7 @@ the test set: measure it with ``eval.layout_set=selection``.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 from dava_sim.collect import val_layout_seed
@@ -53,6 +54,14 @@ def layout_set(name: str, n_trials: int, motions: Sequence[str] = MOTIONS, *,
     the other is unused."""
     return {m: sample_test_layouts(m, n_trials, seed=layout_set_seed(
         name, m, eval_seed=eval_seed, collection_seed=collection_seed)) for m in motions}
+
+
+def dataset_collection_seed(path: str | os.PathLike[str]) -> int:
+    """The collection seed a dataset records (its root ``seed`` attribute): the selection
+    set's seed. Raises ``dava_sim.dataset.DatasetError`` for a file that is not a dataset."""
+    from dava_sim.dataset import read_attrs
+
+    return int(read_attrs(path).get("seed", 0))
 
 
 def selection_layouts(collection_seed: int, n_trials: int,

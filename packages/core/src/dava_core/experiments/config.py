@@ -18,7 +18,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from dava_core.experiments.tracking import EXPERT, MEAN_PLAN, repo_root
+from dava_core.experiments.tracking import EXPERT, REFERENCES, repo_root
 
 CONF_MODULE = "dava_core.conf"
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
@@ -36,10 +36,6 @@ MODELS: dict[str, tuple[str | None, str | None]] = {
     "mean_plan": (None, None),  # the blind reference: a cell that only evaluates
 }
 
-# Reference cells: evaluated on the same trials as the models, never trained. The expert plans
-# from the simulator state; the mean plan replays each motion's mean training command sequence
-# open loop (dava_core.evaluation.mean_plan): a model counts as seeing only where it beats it.
-REFERENCES: tuple[str, ...] = (EXPERT, MEAN_PLAN)
 # Column order of the paper's Table I.
 TABLE_MODELS: tuple[str, ...] = ("active_layered", "vanilla_fcn", "fcn_attention",
                                  "active_single", "passive_layered", "passive_single")

@@ -73,9 +73,9 @@ def success_curve_callbacks(cfg: Any) -> list[Any]:
 def collection_seed(cfg: Any) -> int:
     """The collection seed of ``cfg.data.path``: it seeds the selection layouts (the val
     split's sampler, :mod:`dava_core.evaluation.layout_sets`)."""
-    from dava_sim.dataset import read_attrs
+    from dava_core.evaluation.layout_sets import dataset_collection_seed
 
-    return int(read_attrs(cfg.data.path).get("seed", 0))
+    return dataset_collection_seed(cfg.data.path)
 
 
 def policy_from_config(cfg: Any, ckpt: Path | None) -> tuple[Any, tuple[int, int]]:

@@ -39,7 +39,7 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     (tr.EXPERT, "Expert"),
     (tr.MEAN_PLAN, "Blind (mean plan)"),
 )
-REFERENCES: tuple[str, ...] = (tr.EXPERT, tr.MEAN_PLAN)  # evaluated, never trained
+REFERENCES = tr.REFERENCES  # evaluated, never trained
 PROPOSED = "active_layered"  # the paper's model: every other is compared with it
 ALPHA = 0.05  # the comparisons' significance level (one-sided)
 ROWS: tuple[tuple[str, str], ...] = (

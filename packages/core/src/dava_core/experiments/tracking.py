@@ -44,6 +44,10 @@ SUCCESS_KINDS: tuple[str, ...] = ("count", "trials", "rate")
 VAL_LOSS_JOINT = "val/loss_joint"
 EXPERT = "expert"
 MEAN_PLAN = "mean_plan"  # the blind reference cell (dava_core.evaluation.mean_plan)
+# Reference cells: evaluated on the same trials as the models, never trained. The expert plans
+# from the simulator state; the mean plan replays each motion's mean training command sequence
+# open loop: a model counts as seeing only where it beats it.
+REFERENCES: tuple[str, ...] = (EXPERT, MEAN_PLAN)
 
 
 def success_metric(motion: str, kind: Literal["count", "trials", "rate"]) -> str:

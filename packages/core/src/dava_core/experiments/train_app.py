@@ -190,7 +190,7 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
         client.log_artifact(cell.run_id, str(resolved), "config")
         if ckpt is not None:
             client.log_artifact(cell.run_id, str(ckpt), "checkpoints")
-        if hasattr(policy, "save"):  # the mean plan: what it replayed, for later evaluations
+        if name == dc.MEAN_PLAN:  # what it replayed, for later evaluations (dava-generalise)
             client.log_artifact(cell.run_id, str(policy.save(out / MEAN_PLAN_FILE)), "plans")
         for f in ("trials.csv", "metrics.json"):
             client.log_artifact(cell.run_id, str(out / "eval" / f), "eval")
