@@ -227,6 +227,8 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None
     md = (out / "lev-levers" / "levers.md").read_text()
     assert "| chunking | Active+Layered | picking | 0 1 | 25/30 27/30 | 52/60 | above" in md
     assert row["run_ids"] in md and len(row["run_ids"].split()) == 2  # the runs it names
+    # and the commits of those runs only (the untagged run's is not among them)
+    assert md.count("- Commit(s):") == 1 and set(frame["commits"]) == {row["commits"]}
     # on the test layouts there are no lever runs: one clear error
     assert report.main(["--experiment", "lev", "--levers", "--layout-set", "test", "--out",
                         str(out), "--tracking-uri", tracking_uri]) == 2

@@ -663,12 +663,14 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
             ns = [int(round(v)) for v in has[nc]]
             pooled[(str(lever), str(model), motion)] = (
                 sum(ks), sum(ns), [f"{k}/{n}" for k, n in zip(ks, ns, strict=True)],
-                [str(int(x)) for x in has["seed"]], list(has["run_id"]))
+                [str(int(x)) for x in has["seed"]], list(has["run_id"]),
+                sorted({str(c) for c in has["commit"] if str(c)}))
     rows = []
-    for (lever, model, motion), (k, n, per_seed, seeds, ids) in sorted(pooled.items()):
+    for (lever, model, motion), (k, n, per_seed, seeds, ids, commits) in sorted(pooled.items()):
         row: dict[str, object] = dict(lever=lever, model=model, motion=motion,
                                       seeds=" ".join(seeds), per_seed=" ".join(per_seed),
-                                      count=k, trials=n, rate=k / n, run_ids=" ".join(ids))
+                                      count=k, trials=n, rate=k / n, run_ids=" ".join(ids),
+                                      commits=" ".join(commits))
         base = pooled.get((baseline, model, motion))
         if base is not None and lever != baseline:
             kb, nb = base[0], base[1]
@@ -702,7 +704,8 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
             else EMPTY for r in frame.itertuples()],
     }).set_index("lever")
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    commits = sorted({str(c) for c in load_runs(client, experiment)["commit"] if str(c)})
+    commits = sorted({c for cs in frame["commits"] for c in str(cs).split()})  # runs used
+
     md = [f"# Levers — experiment `{experiment}`, {layout_set} layouts", "",
           f"Generated {stamp} by `dava-report --levers` from the runs tagged `dava.lever` "
           f"(`tracking.lever=NAME`). Counts per seed and pooled; against the `{baseline}` "
