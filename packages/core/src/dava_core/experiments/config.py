@@ -18,7 +18,12 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from dava_core.experiments.tracking import EXPERT, REFERENCES, repo_root
+from dava_core.experiments.tracking import (  # noqa: F401  (MEAN_PLAN: dc.MEAN_PLAN, as EXPERT)
+    EXPERT,
+    MEAN_PLAN,
+    REFERENCES,
+    repo_root,
+)
 
 CONF_MODULE = "dava_core.conf"
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
