@@ -3,6 +3,9 @@ SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 # pip warns about local package mirrors of this machine that do not exist; keep the log readable.
 QUIET_PIP := 2> >(grep -v "is ignored: it is neither" >&2)
+# make test-full's pytest-xdist workers (one per core of a 2-core machine; PYTEST_WORKERS= runs
+# the suite in one process)
+PYTEST_WORKERS ?= -n 2 --dist loadfile
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -13,7 +16,21 @@ export PYOPENGL_PLATFORM ?= egl
 PACKAGES := packages/sim packages/core packages/baselines
 INSTALL_INPUTS := constraints.txt pyproject.toml $(addsuffix /pyproject.toml,$(PACKAGES))
 
-.PHONY: install table analysis test collect lint bench ui tune-ui clean
+.PHONY: help install table analysis test test-full collect lint bench ui tune-ui clean
+
+# Plain `make`: what each target does.
+help:
+	@echo "dava: make <target>"
+	@echo "  table        Table I: collect, train the six models + expert + blind reference, report"
+	@echo "               (TABLE_PRESET=smoke: about a minute; SEEDS=0,1,2 for a committed table)"
+	@echo "  analysis     Table II, the LSTM-state PCA and the generalisation tests of the last table"
+	@echo "  test         the fast tier of the tests (a few minutes; skips those marked slow)"
+	@echo "  test-full    every test (what CI runs; under 20 minutes on 2 cores)"
+	@echo "  collect      the quick dataset (data/quick.h5)"
+	@echo "  bench        every benchmark script under benchmarks/ (prints figures)"
+	@echo "  ui, tune-ui  the MLflow UI, the Optuna dashboard"
+	@echo "  lint         ruff over packages, tests and benchmarks"
+	@echo "  install      .venv (every target bootstraps it)"
 
 install: $(STAMP)
 
@@ -83,8 +100,13 @@ analysis: install
 collect: install
 	$(BIN)/dava-collect --out data/quick.h5 $(QUICK_COLLECT)
 
+# The fast tier: everything but the tests marked slow (training runs, sweeps, studies, the
+# full expert protocol). test-full is the whole suite, in two worker processes.
 test: install
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not slow"
+
+test-full: install
+	$(BIN)/python -m pytest $(PYTEST_WORKERS)
 
 lint: install
 	$(BIN)/ruff check packages tests benchmarks

@@ -26,7 +26,7 @@ def test_fits_two_short_sequences(name: str, disc_writer, tmp_path) -> None:
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
         opt.step()
-        last = {k: float(v) for k, v in losses.items()}
+        last = {k: float(v.detach()) for k, v in losses.items()}
         first = first or last
     assert last["loss_joint"] <= first["loss_joint"] / 10, (first, last)
     assert last["loss_image"] < 0.5 * first["loss_image"], (first, last)

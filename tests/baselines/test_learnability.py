@@ -2,7 +2,11 @@
 Vanilla FCN must read its position, so that Table I compares working models."""
 
 import dava_baselines  # noqa: F401  (registers the baselines)
+import pytest
 from dava_core.training.learnability import blob_check, task_frame_check
+
+# Minutes of training or many processes: the full tier (make test-full), not make test.
+pytestmark = pytest.mark.slow
 
 
 def test_fcn_attention_keypoints_find_the_blob() -> None:

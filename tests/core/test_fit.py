@@ -69,3 +69,38 @@ def test_attention_lr_scale_gives_keys_and_queries_their_own_rate(name: str) -> 
     assert len(one) == 1 and one[0]["lr"] == pytest.approx(3e-3)
     with pytest.raises(ValueError, match="attention_lr_scale"):
         build_module(name, joint_dim=8, attention_lr_scale=0.0)
+
+
+def test_training_without_the_nan_fill_gives_the_same_weights(tmp_path, synth_writer,
+                                                              monkeypatch) -> None:
+    """fit_model turns off torch's NaN fill of new buffers under deterministic algorithms
+    (10-15% of an epoch): a debugging check that changes no value. Trained with the fill kept,
+    the weights are the same bit for bit; the flag is restored after the fit."""
+    import contextlib
+
+    import dava_core.training.train as train_mod
+
+    path = synth_writer(tmp_path, lengths=(6, 6), val_lengths=())
+    seen: list[bool] = []
+
+    class Flag(L.Callback):
+        def on_train_batch_start(self, *args) -> None:
+            seen.append(torch.utils.deterministic.fill_uninitialized_memory)
+
+    def fit(run: str) -> dict[str, torch.Tensor]:
+        ckpt, trainer = train_mod.fit_model(
+            "active_layered", path, tmp_path / run, max_epochs=2, lr=1e-2, batch_size=2,
+            progress_bar=False, accelerator="cpu", callbacks=[Flag()],
+            trainer_kwargs={"deterministic": True})
+        return {k: v.clone() for k, v in trainer.lightning_module.state_dict().items()}
+
+    assert torch.utils.deterministic.fill_uninitialized_memory  # torch's default
+    fast = fit("fast")
+    assert seen and not any(seen)
+    assert torch.utils.deterministic.fill_uninitialized_memory  # restored
+    seen.clear()
+    monkeypatch.setattr(train_mod, "no_uninitialised_fill", contextlib.nullcontext)
+    filled = fit("filled")
+    assert seen and all(seen)
+    assert fast.keys() == filled.keys()
+    assert all(torch.equal(fast[k], filled[k]) for k in fast)

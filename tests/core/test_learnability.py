@@ -9,8 +9,10 @@ import torch
 from dava_core.training.learnability import blob_batch, blob_check, task_frame_check
 
 
-@pytest.mark.parametrize("variant", ["active_layered", "passive_layered", "active_single",
-                                     "passive_single"])
+# The proposed model's check stays in the fast tier (make test): the ability the task needs.
+@pytest.mark.parametrize("variant", ["active_layered",
+                                     *(pytest.param(v, marks=pytest.mark.slow) for v in
+                                       ("passive_layered", "active_single", "passive_single"))])
 def test_attention_finds_the_blob(variant: str) -> None:
     r = blob_check(variant)
     # measured 0.006 (single) to 0.07 (passive layered, which reads coordinates 2 steps late)
@@ -21,6 +23,7 @@ def test_attention_finds_the_blob(variant: str) -> None:
     assert r.heads_spread is not None and r.heads_spread > 0.1, "heads identical"
 
 
+@pytest.mark.slow
 def test_the_printed_temperature_and_dead_queries_do_not_find_it() -> None:
     """The recipe the paper leaves open matters: the first build's settings fail the check."""
     r = blob_check("active_layered",
@@ -47,6 +50,7 @@ RECIPE = {"query_norm": 3.16, "value_activation": "tanh"}  # recipe/shared/atten
 NO_ATT_TERMS = {"alpha_feat": 0.0, "alpha_coord": 0.0}
 
 
+@pytest.mark.slow
 def test_centred_frames_let_active_layered_read_the_bottle() -> None:
     r = task_frame_check("active_layered", frame_gain=4.0, model=RECIPE, loss=NO_ATT_TERMS)
     assert r.pos_err < 0.5 * r.mean_guess, f"error {r.pos_err:.3f}, guess {r.mean_guess:.3f}"

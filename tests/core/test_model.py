@@ -265,26 +265,31 @@ def test_config_rejects_unknown_keys_and_values() -> None:
 
 
 def _outputs_and_grads(model: torch.nn.Module, images: torch.Tensor, joints: torch.Tensor,
-                       training: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """The model's joint output and parameter gradients under bf16 autocast (the recipe's)."""
+                       training: bool, bf16: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """The model's joint output and parameter gradients (fp32, or under bf16 autocast)."""
     model.train(training)
     model.zero_grad()
-    with torch.autocast("cpu", dtype=torch.bfloat16):
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         out = model(images, joints)["joint"]
     out.float().square().mean().backward()
     return out.detach(), [p.grad.clone() for p in model.parameters() if p.grad is not None]
 
 
+@pytest.mark.parametrize("bf16", [False, True], ids=["fp32", "bf16"])
 @pytest.mark.parametrize("name", NAMES)
-def test_training_conv_layout_changes_no_value(name: str) -> None:
-    """Training runs the FCNs channels_last (dava_core.models.encoder.in_conv_layout: faster on
-    CPU); under bf16 autocast outputs and gradients are bit for bit those of the layout that
-    evaluation keeps, so the speed-up leaves every trained weight as it was."""
+def test_training_and_evaluation_run_the_same_conv_layout(name: str, bf16: bool) -> None:
+    """The FCNs run channels_last (dava_core.models.encoder.in_conv_layout: ~1.5x faster on a
+    CPU) in training and in evaluation alike, so the closed loop computes bit for bit what the
+    weights were trained on; the convolutions do see channels_last inputs."""
     model = make(name)
+    layouts: list[bool] = []
+    model.fcn_key.net[0].register_forward_pre_hook(
+        lambda _m, args: layouts.append(args[0].is_contiguous(memory_format=torch.channels_last)))
     g = torch.Generator().manual_seed(3)
     images, joints = torch.rand(B, 4, 3, 64, 64, generator=g), torch.rand(B, 4, J, generator=g)
-    out_train, grads_train = _outputs_and_grads(model, images, joints, training=True)
-    out_eval, grads_eval = _outputs_and_grads(model, images, joints, training=False)
+    out_train, grads_train = _outputs_and_grads(model, images, joints, True, bf16)
+    out_eval, grads_eval = _outputs_and_grads(model, images, joints, False, bf16)
+    assert layouts == [True, True]
     assert torch.equal(out_train, out_eval)
     assert len(grads_train) == len(grads_eval) > 0
     assert all(torch.equal(a, b) for a, b in zip(grads_train, grads_eval, strict=True))

@@ -24,6 +24,7 @@ def expert_result(tmp_path_factory) -> tuple[EvalResult, object]:
                         progress=False), out
 
 
+@pytest.mark.slow
 def test_expert_succeeds_29_of_30_per_motion(expert_result) -> None:
     result, _ = expert_result
     counts = result.counts()

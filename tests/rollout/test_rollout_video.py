@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import imageio.v2 as iio
 import numpy as np
+import pytest
 from dava_core.evaluation.rollout import evaluate, protocol_layouts
 from dava_core.evaluation.rollout_video import HEAD_COLOURS, outcome_banner, overlay_points
 
@@ -38,6 +39,7 @@ def test_video_has_horizon_plus_one_frames(reactive, tmp_path) -> None:
     assert len(frames) == 8 and frames[0].shape == (128, 128, 3)
 
 
+@pytest.mark.slow
 def test_dava_eval_writes_a_video_without_mujoco_gl_set(tmp_path) -> None:
     """From a plain shell (no MUJOCO_GL) dava-eval renders headless instead of dying in GLFW."""
     import os

@@ -22,6 +22,7 @@ def _successes(motion: str, layouts: list, seeded: bool) -> list[bool]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("motion", MOTIONS)
 def test_expert_solves_every_training_layout(motion: str) -> None:
     lays = training_layouts(motion)
@@ -29,6 +30,7 @@ def test_expert_solves_every_training_layout(motion: str) -> None:
     assert all(_successes(motion, lays, seeded=True))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("motion", MOTIONS)
 def test_expert_on_seeded_test_layouts(motion: str) -> None:
     lays = sample_test_layouts(motion, 30, seed=500000 + MOTIONS.index(motion))

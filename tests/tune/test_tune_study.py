@@ -11,6 +11,9 @@ from dava_core.experiments import tracking as tr
 from dava_core.experiments import tune
 from dava_core.experiments.tune import study as tune_study
 
+# Minutes of training or many processes: the full tier (make test-full), not make test.
+pytestmark = pytest.mark.slow
+
 STUDY = "smoke"
 
 

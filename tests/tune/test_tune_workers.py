@@ -11,8 +11,12 @@ import time
 from pathlib import Path
 
 import optuna
+import pytest
 from dava_core.experiments import tracking as tr
 from dava_core.experiments import tune
+
+# Minutes of training or many processes: the full tier (make test-full), not make test.
+pytestmark = pytest.mark.slow
 
 TOTAL = 4
 

@@ -7,8 +7,9 @@ FCN1 gives the key K with ``q_dim`` channels per head, FCN2 the feature value V_
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -49,22 +50,34 @@ class FCN(nn.Module):
         return in_conv_layout(self.net, image, self.training)
 
 
-def in_conv_layout(net: nn.Module, x: Tensor, training: bool) -> Tensor:
-    """``net(x)`` for ``x`` (B, C, H, W), in the memory layout the convolutions should run in.
+def in_conv_layout(net: nn.Module, x: Tensor, training: bool = False) -> Tensor:
+    """``net(x)`` for ``x`` (B, C, H, W), with the convolutions run channels_last on a CPU.
 
-    Training under bf16 autocast on a CPU with native bf16 (AMX, AVX512-BF16): ``x`` made
-    channels_last and the result contiguous again (what reads it then sees the layout it always
-    did). oneDNN's convolutions work in channels_last and copy any other layout in and out at
-    every layer; there the values are bit for bit the same and a forward + backward of an FCN is
-    ~40% faster (benchmarks/bench_conv_layout.py). Everywhere else (evaluation, fp32 training,
-    emulated bf16): untouched, since there a change of layout changes the last bits (measured on
-    an AVX2 EPYC: up to 2.5e-3 of a gradient's norm through FCN Attention's spatial softmax),
-    and the trained weights would depend on the layout.
+    oneDNN's CPU convolutions work in channels_last and copy any other layout in and out at
+    every layer: channels_last makes an FCN's forward + backward ~1.5x faster in fp32 and ~1.4x
+    under bf16 (benchmarks/bench_conv_layout.py). The layout is the same in training and
+    evaluation (``training`` is accepted for the callers and ignored), so a checkpoint's closed
+    loop computes exactly what it was trained on. The result is made contiguous again, so what
+    reads it sees the layout it always did. :func:`conv_layout` switches the layout off (the
+    earlier path, for the benchmarks that compare the two).
     """
-    if not (training and torch.is_autocast_enabled("cpu")
-            and torch.get_autocast_dtype("cpu") == torch.bfloat16 and cpu_has_native_bf16()):
+    if not _CHANNELS_LAST[0] or x.device.type != "cpu" or x.dim() != 4:
         return net(x)
     return net(x.contiguous(memory_format=torch.channels_last)).contiguous()
+
+
+_CHANNELS_LAST = [True]
+
+
+@contextlib.contextmanager
+def conv_layout(channels_last: bool) -> Iterator[None]:
+    """Within the block, run :func:`in_conv_layout` channels_last (the default) or not."""
+    before = _CHANNELS_LAST[0]
+    _CHANNELS_LAST[0] = bool(channels_last)
+    try:
+        yield
+    finally:
+        _CHANNELS_LAST[0] = before
 
 
 @functools.cache

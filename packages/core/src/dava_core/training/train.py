@@ -9,12 +9,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import lightning as L
+import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressBar
 from lightning.pytorch.loggers import Logger
 
@@ -92,5 +94,26 @@ def fit_model(
         kwargs["limit_val_batches"] = 0
     kwargs.update(trainer_kwargs or {})
     trainer = L.Trainer(**kwargs)
-    trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
+    with no_uninitialised_fill():
+        trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
     return Path(ckpt_cb.last_model_path), trainer
+
+
+@contextlib.contextmanager
+def no_uninitialised_fill() -> Iterator[None]:
+    """Deterministic algorithms without their debugging fill of every new buffer.
+
+    ``deterministic=True`` (the trainer's default here) makes torch fill each freshly allocated
+    tensor with NaN (``torch.utils.deterministic.fill_uninitialized_memory``), a check against
+    kernels that read memory they did not write. Here that was 10-15% of every training epoch
+    (``aten::fill_`` over the FCN activations in the convolutions' backward; docs/performance.md)
+    and changes no value: the weights are the same bit for bit (tests/core/test_fit.py). The
+    flag is restored afterwards.
+    """
+    flags = torch.utils.deterministic
+    before = flags.fill_uninitialized_memory
+    flags.fill_uninitialized_memory = False
+    try:
+        yield
+    finally:
+        flags.fill_uninitialized_memory = before

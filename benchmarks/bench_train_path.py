@@ -1,0 +1,147 @@
+"""The earlier training path against today's, side by side in one run, for the six models:
+updates per second and seconds to a fixed validation loss, as ratios. Prints figures; asserts
+nothing (the machines are noisy: compare the ratios of one run, not absolute times across runs).
+
+Paths (each a few epochs of the quick preset, the table's own ``fit_from_config``, same seed,
+validation every epoch, no success curve or probes):
+
+* ``before``: the path up to 2026-12-17: deterministic algorithms with torch's NaN fill of every
+  new buffer (``torch.utils.deterministic.fill_uninitialized_memory``), NCHW convolutions.
+* ``no fill``: the fill off (``dava_core.training.train.no_uninitialised_fill``), nothing else:
+  the trained weights must be the same bit for bit (printed).
+* ``today``: no fill and channels_last convolutions in training and evaluation
+  (``dava_core.models.encoder.in_conv_layout``): other rounding, so the weights differ in the
+  last bits and the validation losses are printed side by side.
+
+"s to loss": training seconds (validation excluded) until a path's validation joint loss first
+comes within 1% of the ``before`` path's final one (other rounding cannot be expected to hit it
+exactly); ``-`` when it never does within the epochs.
+
+Usage: .venv/bin/python benchmarks/bench_train_path.py [--models active_layered ...]
+       [--epochs 3] [--threads 1]      (data/quick.h5 first: `make collect`)
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import dava_baselines  # noqa: F401  (registers the baselines)
+import dava_core.models.family  # noqa: F401  (registers the four variants)
+import dava_core.training.train as train_mod
+import lightning as L
+import torch
+from dava_core.experiments.pipeline import fit_from_config
+from dava_core.experiments.tune.trial_config import compose
+from dava_core.models.encoder import conv_layout
+
+MODELS = ("active_layered", "vanilla_fcn", "fcn_attention", "active_single", "passive_layered",
+          "passive_single")
+PATHS = ("before", "no fill", "today")
+
+
+class EpochClock(L.Callback):
+    """Training seconds per epoch (validation taken out) and the validation loss after each."""
+
+    def __init__(self) -> None:
+        self.train_s: list[float] = []
+        self.val_loss: list[float] = []
+        self._val_s = 0.0
+
+    def on_train_epoch_start(self, trainer, module) -> None:
+        self._start, self._val_s = time.perf_counter(), 0.0
+
+    def on_validation_start(self, trainer, module) -> None:
+        self._val_start = time.perf_counter()
+
+    def on_validation_end(self, trainer, module) -> None:
+        self._val_s += time.perf_counter() - self._val_start
+        if not trainer.sanity_checking:
+            self.val_loss.append(float(trainer.callback_metrics["val/loss_joint"]))
+
+    def on_train_epoch_end(self, trainer, module) -> None:
+        self.train_s.append(time.perf_counter() - self._start - self._val_s)
+
+
+@contextlib.contextmanager
+def training_path(path: str):
+    """The settings of ``path`` for the block."""
+    with contextlib.ExitStack() as stack:
+        if path == "before":  # keep torch's fill: fit_model's wrapper made a no-op
+            stack.enter_context(_patched(train_mod, "no_uninitialised_fill",
+                                         contextlib.nullcontext))
+        stack.enter_context(conv_layout(path == "today"))
+        yield
+
+
+@contextlib.contextmanager
+def _patched(module, name: str, value):
+    before = getattr(module, name)
+    setattr(module, name, value)
+    try:
+        yield
+    finally:
+        setattr(module, name, before)
+
+
+def run(name: str, path: str, epochs: int) -> tuple[EpochClock, int, dict[str, torch.Tensor]]:
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = compose(["experiment=quick", f"model={name}", f"trainer.max_epochs={epochs}",
+                       "trainer.val_every_n_epochs=1", "eval.curve_every_n_epochs=0",
+                       "eval.attention_probe_every_n_epochs=0"], Path(tmp))
+        if not Path(cfg.data.path).exists():
+            sys.exit(f"bench_train_path: no dataset at {cfg.data.path}; run `make collect`")
+        clock = EpochClock()
+        with training_path(path):
+            _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[clock])
+        weights = {k: v.detach().clone() for k, v in trainer.lightning_module.state_dict().items()}
+        return clock, int(trainer.global_step), weights
+
+
+REACHED = 1.01  # within 1% of the target loss
+
+
+def seconds_to(clock: EpochClock, target: float) -> float | None:
+    for i, loss in enumerate(clock.val_loss):
+        if loss <= target * REACHED:
+            return sum(clock.train_s[:i + 1])
+    return None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", nargs="+", default=list(MODELS))
+    ap.add_argument("--epochs", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    print(f"quick preset, {a.epochs} epochs per path, {a.threads} torch thread(s), "
+          f"{torch.backends.cpu.get_cpu_capability()}")
+    for name in a.models:
+        results = {p: run(name, p, a.epochs) for p in PATHS}
+        base_clock, steps, base_w = results["before"]
+        target = base_clock.val_loss[-1]
+        base_ups = steps / sum(base_clock.train_s)
+        base_to = seconds_to(base_clock, target)
+        print(f"\n{name}: {steps} updates per path; target validation joint loss {target:.3e} "
+              "('final loss': a path's last one relative to it)")
+        print(f"  {'path':8s} {'updates/s':>9s} {'x before':>8s} {'s to loss':>9s} "
+              f"{'x before':>8s} {'same weights':>12s} {'final loss':>10s}  "
+              "validation joint loss per epoch")
+        for path, (clock, n, w) in results.items():
+            ups = n / sum(clock.train_s)
+            to = seconds_to(clock, target)
+            same = all(torch.equal(w[k], base_w[k]) for k in base_w)
+            speed = f"{base_to / to:8.2f}" if to and base_to else f"{'-':>8s}"
+            rel = clock.val_loss[-1] / target - 1
+            print(f"  {path:8s} {ups:9.3f} {ups / base_ups:8.2f} "
+                  f"{(f'{to:.0f}' if to else '-'):>9s} {speed} {str(same):>12s} {rel:+10.1e}  "
+                  + " ".join(f"{v:.3e}" for v in clock.val_loss))
+
+
+if __name__ == "__main__":
+    main()
