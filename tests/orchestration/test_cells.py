@@ -59,6 +59,19 @@ def test_live_cell_is_left_alone_dead_one_resumed(tracking_uri: str) -> None:
     assert len(client.search_runs([exp])) == 1
 
 
+def test_a_cell_run_names_its_source_in_mlflow_own_tags(tracking_uri: str) -> None:
+    """The UI's Source and Version columns read MLflow's standard tags: the entry point and
+    the commit of the checkout that holds this code."""
+    client = tr.connect(tracking_uri)
+    cell = cells.open_cell(client, "src", model="passive_single", seed=0, cfg=CFG)
+    tags = client.get_run(cell.run_id).data.tags
+    commit, dirty = tr.git_state()
+    assert tags["mlflow.source.name"] == "dava-train"
+    assert tags["mlflow.source.type"] == "LOCAL"
+    assert tags["mlflow.source.git.commit"] == commit
+    assert tags[tr.TAG_GIT_DIRTY] == str(dirty).lower()
+
+
 def test_heartbeat_refreshes_until_the_run_ends(tracking_uri: str) -> None:
     client = tr.connect(tracking_uri)
     cell = cells.open_cell(client, "beat", model="passive_single", seed=0, cfg=CFG)

@@ -139,6 +139,8 @@ def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Pat
     (["model.value_activation=relu"], "value_activation must be one of linear, tanh"),
     (["model=fcn_attention", "model.value_activation=tanh"],
      "model.value_activation does not apply to model 'fcn_attention'"),
+    (["model.action_chunk=0"], "action_chunk must be an integer >= 1"),
+    (["model=vanilla_fcn", "model.chunk_decay=-1"], "chunk_decay must be >= 0"),
 ])
 def test_model_keys_are_checked_against_the_module(overrides: list[str], message: str,
                                                    tmp_path: Path) -> None:

@@ -36,6 +36,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+from dava_core.models.chunking import check_chunk, split_joint
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
 from dava_core.models.plain_config import PlainConfig
@@ -68,8 +69,13 @@ class FCNAttentionConfig(PlainConfig):
     # the joint head predicts the command minus the input joints (the attention family's
     # `joint_residual`, docs/models.md); off: the command itself
     joint_residual: bool = False
+    # the next commands too, and their temporal ensemble in the closed loop
+    # (dava_core.models.chunking); 1: one command per step
+    action_chunk: int = 1
+    chunk_decay: float = 0.01
 
     def __post_init__(self) -> None:
+        check_chunk(self.action_chunk, self.chunk_decay)
         for key in ("kernel_size", "heads", "rnn_units", "temperature", "heatmap_size"):
             if getattr(self, key) <= 0:
                 raise ValueError(f"{key} must be > 0, got {getattr(self, key)}")
@@ -94,7 +100,7 @@ class FCNAttention(nn.Module):
         self.feat_fcn = ConvEncoder(3, filters, cfg.kernel_size, cfg.strides,
                                     final_activation=True)
         self.rnn = SequenceLSTM(2 * n + self.joint_dim, cfg.rnn_units)
-        self.joint_head = nn.Linear(cfg.rnn_units, self.joint_dim)
+        self.joint_head = nn.Linear(cfg.rnn_units, self.joint_dim * cfg.action_chunk)
         self.point_head = nn.Sequential(nn.Linear(cfg.rnn_units, 2 * n), nn.Sigmoid())
         self.decoder = ConvDecoder(n, [*reversed(cfg.conv_filters), 3], cfg.kernel_size,
                                    list(reversed(cfg.strides)))
@@ -113,24 +119,24 @@ class FCNAttention(nn.Module):
         coords, maps = spatial_softmax(self.key_fcn(image), self.cfg.temperature)
         return coords, maps, self.feat_fcn(image)
 
-    def decode(self, h: Tensor, feat: Tensor, joint: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def decode(self, h: Tensor, feat: Tensor, joint: Tensor
+               ) -> tuple[dict[str, Tensor], Tensor, Tensor]:
         """``h (M, rnn_units)``, this frame's features ``(M, N, h, w)``, the input joints
-        ``(M, J)`` -> next joint command ``(M, J)``, next keypoints ``(M, N, 2)``, next image
-        ``(M, 3, H, W)``."""
+        ``(M, J)`` -> ``{"joint": next command (M, J)`` (, ``"joint_chunk": (M, k, J)``)},
+        next keypoints ``(M, N, 2)``, next image ``(M, 3, H, W)``."""
         coord_pred = self.point_head(h).reshape(h.shape[0], self.cfg.heads, 2)
         heat = gaussian_heatmap(coord_pred, feat.shape[-2], feat.shape[-1],
                                 self.cfg.heatmap_size)
-        command = self.joint_head(h)
-        if self.cfg.joint_residual:
-            command = command + joint
-        return command, coord_pred, self.decoder(heat * feat)
+        commands = split_joint(self.joint_head(h), self.joint_dim, self.cfg.action_chunk,
+                               joint if self.cfg.joint_residual else None)
+        return commands, coord_pred, self.decoder(heat * feat)
 
     def step(self, image: Tensor, joint: Tensor, state: State) -> tuple[dict[str, Tensor], State]:
         """image ``(B, 3, H, W)`` in [0, 1], joint ``(B, J)`` normalised."""
         coords, maps, feat = self.encode(image)
         h, state = self.rnn.step(torch.cat([coords.flatten(1), joint], -1), state)
-        joint_pred, coord_pred, image_pred = self.decode(h, feat, joint)
-        return {"joint": joint_pred, "image_pred": image_pred, "coords": coords,
+        commands, coord_pred, image_pred = self.decode(h, feat, joint)
+        return {**commands, "image_pred": image_pred, "coords": coords,
                 "coord_pred": coord_pred, "heatmaps": maps}, state
 
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
@@ -139,11 +145,12 @@ class FCNAttention(nn.Module):
         coords, maps, feat = self.encode(images.flatten(0, 1))  # all B*T frames at once
         x = torch.cat([coords.reshape(b, t, -1), joints], -1)
         h, _ = self.rnn(x, self.init_state(b))
-        joint_pred, coord_pred, image_pred = self.decode(h.flatten(0, 1), feat,
-                                                         joints.flatten(0, 1))
+        commands, coord_pred, image_pred = self.decode(h.flatten(0, 1), feat,
+                                                       joints.flatten(0, 1))
 
         def seq(v: Tensor) -> Tensor:
             return v.reshape(b, t, *v.shape[1:])
 
-        return {"joint": seq(joint_pred), "image_pred": seq(image_pred), "coords": seq(coords),
+        return {**{k: seq(v) for k, v in commands.items()}, "image_pred": seq(image_pred),
+                "coords": seq(coords),
                 "coord_pred": seq(coord_pred), "heatmaps": seq(maps)}

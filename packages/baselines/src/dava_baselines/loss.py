@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dava_core.models.loss import masked_mse, next_step_mask
+from dava_core.models.chunking import joint_loss
+from dava_core.models.masked import masked_mse, next_step_mask
 from dava_core.models.plain_config import PlainConfig
 from torch import Tensor
 
@@ -43,16 +44,17 @@ class AttentionLossConfig(PlainConfig):
 
 def next_step_losses(out: dict[str, Tensor], batch: dict[str, Tensor],
                      cfg: VanillaLossConfig | AttentionLossConfig) -> dict[str, Tensor]:
-    """``loss`` (weighted) and unweighted ``loss_joint``, ``loss_image`` (, ``loss_coord``).
+    """``loss`` (weighted) and unweighted ``loss_joint`` (, ``loss_chunk``), ``loss_image``
+    (, ``loss_coord``).
 
     out: ``joint (B,T,J)``, ``image_pred (B,T,3,H,W)`` (, ``coord_pred``/``coords (B,T,N,2)``);
     batch: dava_core.data.datamodule keys ``target`` (commands), ``image``, ``mask``.
     """
     pair = next_step_mask(batch["mask"])
-    l_joint = masked_mse(out["joint"], batch["target"], batch["mask"])
+    joint = joint_loss(out, batch["target"], batch["mask"])  # every offset of an action chunk
     l_image = masked_mse(out["image_pred"][:, :-1], batch["image"][:, 1:], pair)
-    losses = {"loss_joint": l_joint, "loss_image": l_image}
-    total = cfg.alpha_joint * l_joint + cfg.alpha_image * l_image
+    total = cfg.alpha_joint * joint.pop("train") + cfg.alpha_image * l_image
+    losses = {**joint, "loss_image": l_image}
     if isinstance(cfg, AttentionLossConfig):
         target = out["coords"][:, 1:]
         if cfg.stop_target_grad:

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
+from dava_core.models.chunking import check_chunk, split_joint
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
 from dava_core.models.plain_config import PlainConfig
@@ -56,8 +57,13 @@ class VanillaFCNConfig(PlainConfig):
     # the joint head predicts the command minus the input joints (the attention family's
     # `joint_residual`, docs/models.md); off: the command itself
     joint_residual: bool = False
+    # the next commands too, and their temporal ensemble in the closed loop
+    # (dava_core.models.chunking); 1: one command per step
+    action_chunk: int = 1
+    chunk_decay: float = 0.01
 
     def __post_init__(self) -> None:
+        check_chunk(self.action_chunk, self.chunk_decay)
         for key in ("kernel_size", "stride", "feat_dim", "rnn_units"):
             if int(getattr(self, key)) <= 0:
                 raise ValueError(f"{key} must be > 0, got {getattr(self, key)}")
@@ -83,7 +89,7 @@ class VanillaFCN(nn.Module):
                                    final_activation=True)
         self.to_feat = nn.Sequential(nn.Flatten(), nn.Linear(flat, cfg.feat_dim), nn.Tanh())
         self.rnn = SequenceLSTM(cfg.feat_dim + self.joint_dim, cfg.rnn_units)
-        self.joint_head = nn.Linear(cfg.rnn_units, self.joint_dim)
+        self.joint_head = nn.Linear(cfg.rnn_units, self.joint_dim * cfg.action_chunk)
         self.from_state = nn.Sequential(nn.Linear(cfg.rnn_units, flat),
                                         nn.LeakyReLU(LEAKY_SLOPE),
                                         nn.Unflatten(1, (c, *self.map_hw)))
@@ -108,27 +114,26 @@ class VanillaFCN(nn.Module):
             image = self.frame(image)
         return self.to_feat(self.encoder(image))
 
-    def decode(self, h: Tensor, joint: Tensor) -> tuple[Tensor, Tensor]:
-        """Hidden states ``(N, rnn_units)`` and the input joints ``(N, J)`` -> next joint
-        command ``(N, J)``, image ``(N, 3, H, W)``."""
-        command = self.joint_head(h)
-        if self.cfg.joint_residual:
-            command = command + joint
-        return command, self.decoder(self.from_state(h))
+    def decode(self, h: Tensor, joint: Tensor) -> tuple[dict[str, Tensor], Tensor]:
+        """Hidden states ``(N, rnn_units)`` and the input joints ``(N, J)`` -> ``{"joint": next
+        command (N, J)`` (, ``"joint_chunk": (N, k, J)``)}, image ``(N, 3, H, W)``."""
+        commands = split_joint(self.joint_head(h), self.joint_dim, self.cfg.action_chunk,
+                               joint if self.cfg.joint_residual else None)
+        return commands, self.decoder(self.from_state(h))
 
     def step(self, image: Tensor, joint: Tensor, state: State) -> tuple[dict[str, Tensor], State]:
         """image ``(B, 3, H, W)`` in [0, 1], joint ``(B, J)`` normalised."""
         feat = self.encode(image)
         h, state = self.rnn.step(torch.cat([feat, joint], -1), state)
-        joint_pred, image_pred = self.decode(h, joint)
-        return {"joint": joint_pred, "image_pred": image_pred, "feat": feat}, state
+        commands, image_pred = self.decode(h, joint)
+        return {**commands, "image_pred": image_pred, "feat": feat}, state
 
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
         """images ``(B, T, 3, H, W)`` in [0, 1], joints ``(B, T, J)`` -> dict of ``(B, T, ...)``."""
         b, t = images.shape[:2]
         feat = self.encode(images.flatten(0, 1)).reshape(b, t, -1)
         h, _ = self.rnn(torch.cat([feat, joints], -1), self.init_state(b))
-        joint_pred, image_pred = self.decode(h.flatten(0, 1), joints.flatten(0, 1))
-        return {"joint": joint_pred.reshape(b, t, -1),
+        commands, image_pred = self.decode(h.flatten(0, 1), joints.flatten(0, 1))
+        return {**{k: v.reshape(b, t, *v.shape[1:]) for k, v in commands.items()},
                 "image_pred": image_pred.reshape(b, t, *image_pred.shape[1:]),
                 "feat": feat}

@@ -167,7 +167,8 @@ def evaluate_experiment(client: tr.MlflowClient, experiment: str, conditions: li
         raise ReportError(f"experiment {experiment!r} has no FINISHED run with success metrics; "
                           "run `make table` first")
     target = tr.get_or_create_experiment(client, f"{experiment}-generalisation")
-    commit, dirty = tr.git_state()
+    source = tr.provenance_tags("dava-generalise")
+    commit, dirty = source[tr.TAG_GIT_COMMIT], source[tr.TAG_GIT_DIRTY] == "true"
     rows = []
     # a reference replays the same policy at every seed: its first seed's run stands for all
     refs = used["model"].isin(tr.REFERENCES)
@@ -189,7 +190,7 @@ def evaluate_experiment(client: tr.MlflowClient, experiment: str, conditions: li
                         TAG_SOURCE: run.run_id, TAG_CONDITION: cond.key,
                         TAG_TRIALS: str(trials), TAG_LAYOUT_SEED: str(seed), TAG_POLICY: kind,
                         tr.TAG_MODEL: run.model, tr.TAG_SEED: str(run.seed),
-                        tr.TAG_GIT_COMMIT: commit, tr.TAG_GIT_DIRTY: str(dirty).lower(),
+                        **source,
                         "mlflow.note.content": f"source run {run.run_id} of {experiment!r}, "
                                                f"condition {cond.label}"})
                     tr.log_metrics(client, out.info.run_id,

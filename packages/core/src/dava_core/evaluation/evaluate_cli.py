@@ -194,11 +194,10 @@ def track_result(args: argparse.Namespace, result: EvalResult) -> str:
                 tr.TAG_DATASET_CHECKSUM: src.get(tr.TAG_DATASET_CHECKSUM, "")}
     elif args.checkpoint is not None:
         model, seed, tags = "checkpoint", "", {"dava.checkpoint": str(args.checkpoint)}
-    commit, dirty = tr.git_state()
     exp = tr.get_or_create_experiment(client, args.track)
     run = client.create_run(exp, run_name=f"{model}-s{seed}/eval", tags={
         tr.TAG_MODEL: model, tr.TAG_SEED: seed, tr.TAG_LAYOUT_SET: args.layout_set,
-        tr.TAG_GIT_COMMIT: commit, tr.TAG_GIT_DIRTY: str(dirty).lower(),
+        **tr.provenance_tags("dava-eval"),
         **({tr.TAG_LEVER: args.lever} if args.lever else {}), **tags})
     client.log_param(run.info.run_id, "eval.joint_feedback", str(args.joint_feedback))
     tr.log_metrics(client, run.info.run_id, {**result.metrics(), **result.failure_metrics()})

@@ -29,11 +29,12 @@ import torch
 from torch import Tensor
 
 from dava_core.data.normalize import Normalizer
+from dava_core.models.chunking import TemporalEnsemble
 from dava_core.models.lightning_module import _META_KEY, SequenceLightningModule
 from dava_core.models.registry import build_module
 
 # Keys of a model's step output that are internal, not attention info for a rollout.
-_NOT_INFO = ("joint", "state")
+_NOT_INFO = ("joint", "joint_chunk", "state")
 
 
 class CheckpointError(ValueError):
@@ -77,6 +78,12 @@ class ModelPolicy:
         self.joint_dim = module.joint_dim
         self._state: Any = None
         self._batch: int | None = None
+        # a model trained with an action chunk is run through its temporal ensemble
+        # (dava_core.models.chunking): the command at t averages every prediction made for t
+        model_cfg = dict(module.hparams.get("model") or {})
+        chunk = int(model_cfg.get("action_chunk", 1) or 1)
+        self.ensemble = (TemporalEnsemble(chunk, float(model_cfg.get("chunk_decay", 0.01)))
+                         if chunk > 1 else None)
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -87,6 +94,8 @@ class ModelPolicy:
     def reset(self, batch_size: int) -> None:
         self._batch = int(batch_size)
         self._previous = None
+        if self.ensemble is not None:
+            self.ensemble.reset()
         with torch.no_grad():
             self._state = self.model.init_state(self._batch)
 
@@ -112,7 +121,10 @@ class ModelPolicy:
             joint = (a * joint.astype(np.float64) + (1 - a) * self._previous).astype(np.float32)
         img, jn = self.normalizer.model_inputs(image, joint)
         out, self._state = self.model.step(img.to(self.device), jn.to(self.device), self._state)
-        next_norm = out["joint"].detach().cpu().numpy()
+        if self.ensemble is not None:
+            next_norm = self.ensemble.step(out["joint_chunk"].detach().cpu()).numpy()
+        else:
+            next_norm = out["joint"].detach().cpu().numpy()
         next_raw = self.normalizer.denormalize_joint_np(next_norm).astype(np.float32)
         self._previous = next_raw.astype(np.float64)
         info = {k: v.detach().cpu().numpy() for k, v in out.items() if k not in _NOT_INFO}

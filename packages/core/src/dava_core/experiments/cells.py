@@ -46,8 +46,6 @@ from dava_core.experiments.tracking import (
     TAG_CONFIG_HASH,
     TAG_DATASET_CHECKSUM,
     TAG_ERROR,
-    TAG_GIT_COMMIT,
-    TAG_GIT_DIRTY,
     TAG_MODEL,
     TAG_PRESET,
     TAG_SEED,
@@ -55,8 +53,8 @@ from dava_core.experiments.tracking import (
     TrackingError,
     config_hash,
     get_or_create_experiment,
-    git_state,
     log_params,
+    provenance_tags,
     store_lock,
 )
 
@@ -173,7 +171,6 @@ def start_run(
     extra_tags: Mapping[str, str] | None = None,
 ) -> Run:
     """Create a RUNNING run named ``<model>-s<seed>`` carrying the provenance tags."""
-    commit, dirty = git_state()
     tags = {
         TAG_MODEL: model,
         TAG_SEED: str(seed),
@@ -181,8 +178,7 @@ def start_run(
         TAG_PRESET: preset or "",
         TAG_SWEEP: sweep or "",
         TAG_DATASET_CHECKSUM: dataset_checksum or "",
-        TAG_GIT_COMMIT: commit,
-        TAG_GIT_DIRTY: str(dirty).lower(),
+        **provenance_tags("dava-train"),
         **(extra_tags or {}),
     }
     return client.create_run(experiment_id, run_name=run_name(model, seed), tags=tags)

@@ -134,6 +134,10 @@ class ModelConfig:
     fcn_padding: str | None = None  # zeros | replicate
     joint_residual: bool | None = None  # the readout predicts command - input joints
     value_activation: str | None = None  # FCN2's last layer: linear | tanh
+    # -- every model: the next commands too, and their temporal ensemble in the closed loop
+    # (dava_core.models.chunking; 1 = one command per step, as printed)
+    action_chunk: int | None = None
+    chunk_decay: float | None = None
     # -- the existing models: dava_baselines VanillaFCNConfig / FCNAttentionConfig
     conv_filters: list[int] | None = None
     kernel_size: int | None = None

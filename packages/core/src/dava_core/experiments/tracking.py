@@ -74,7 +74,9 @@ TAG_CONFIG_HASH = "dava.config_hash"
 TAG_PRESET = "dava.preset"
 TAG_SWEEP = "dava.sweep"
 TAG_DATASET_CHECKSUM = "dava.dataset_checksum"
-TAG_GIT_COMMIT = "mlflow.source.git.commit"  # the UI's own commit column
+TAG_GIT_COMMIT = "mlflow.source.git.commit"  # the UI's own commit column (Version)
+TAG_SOURCE_NAME = "mlflow.source.name"  # the UI's Source column: the entry point
+TAG_SOURCE_TYPE = "mlflow.source.type"
 TAG_GIT_DIRTY = "dava.git_dirty"
 TAG_ERROR = "dava.error"
 TAG_LAYOUT_SET = "dava.layout_set"  # test | selection (dava_core.evaluation.layout_sets)
@@ -277,6 +279,15 @@ def git_state(root: Path | None = None) -> tuple[str, bool]:
     except (OSError, subprocess.SubprocessError):
         return "unknown", True
     return commit, bool(status.strip())
+
+
+def provenance_tags(source: str, root: Path | None = None) -> dict[str, str]:
+    """The tags that say where a run's code came from, in MLflow's own keys (the UI's Source
+    and Version columns: ``source``, the entry point, e.g. ``dava-train``; the commit) and the
+    project's (whether the tree was dirty)."""
+    commit, dirty = git_state(root)
+    return {TAG_GIT_COMMIT: commit, TAG_GIT_DIRTY: str(dirty).lower(),
+            TAG_SOURCE_NAME: source, TAG_SOURCE_TYPE: "LOCAL"}
 
 
 def flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:

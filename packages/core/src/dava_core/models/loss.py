@@ -28,7 +28,11 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from dava_core.models.chunking import joint_loss
+from dava_core.models.masked import masked_mse, next_step_mask
 from dava_core.models.plain_config import PlainConfig
+
+__all__ = ["LossConfig", "bidirectional_loss", "masked_mse", "next_step_mask"]
 
 
 @dataclass(frozen=True)
@@ -42,25 +46,6 @@ class LossConfig(PlainConfig):
     neutral_weight: float = 0.0  # off by default; the paper gives no weight
 
 
-def masked_mse(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:
-    """Mean of (pred - target)^2 over elements whose step is valid.
-
-    pred/target ``(B, T, ...)``, mask bool ``(B, T)``. ``torch.where`` (not multiplication)
-    keeps NaN/inf in padding from leaking into the loss or its gradient.
-    """
-    m = mask.reshape(*mask.shape, *([1] * (pred.dim() - 2)))
-    sq = torch.where(m, (pred - target) ** 2, torch.zeros((), dtype=pred.dtype,
-                                                          device=pred.device))
-    per_step = pred[0, 0].numel()
-    count = mask.sum().clamp(min=1) * per_step
-    return sq.sum() / count
-
-
-def next_step_mask(mask: Tensor) -> Tensor:
-    """``(B, T)`` -> ``(B, T-1)``: pair (t, t+1) is valid when both steps are."""
-    return mask[:, :-1] & mask[:, 1:]
-
-
 def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tensor,
                        cfg: LossConfig, neutral: Tensor | None = None) -> dict[str, Tensor]:
     """Loss terms from a teacher-forced ``out`` (see :mod:`dava_core.models.model`).
@@ -68,7 +53,8 @@ def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tenso
     joint_target ``(B, T, J)`` normalised commands (batch ``target``: step t's prediction is
     compared with step t's command); mask ``(B, T)``; neutral ``(B, T)``.
     Returns ``loss`` (weighted total) and the unweighted ``loss_feat``, ``loss_coord``,
-    ``loss_joint`` and ``loss_neutral``.
+    ``loss_joint`` (, ``loss_chunk`` with an action chunk: :mod:`dava_core.models.chunking`)
+    and ``loss_neutral``.
     """
     pair = next_step_mask(mask)
     feat_t, coord_t = out["feat"][:, 1:], out["coords"][:, 1:]
@@ -76,9 +62,10 @@ def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tenso
         feat_t, coord_t = feat_t.detach(), coord_t.detach()
     l_feat = masked_mse(out["feat_pred"][:, :-1], feat_t, pair)
     l_coord = masked_mse(out["coord_pred"][:, :-1], coord_t, pair)
-    l_joint = masked_mse(out["joint"], joint_target, mask)
-    total = cfg.alpha_feat * l_feat + cfg.alpha_coord * l_coord + cfg.alpha_joint * l_joint
-    losses = {"loss_feat": l_feat, "loss_coord": l_coord, "loss_joint": l_joint}
+    joint = joint_loss(out, joint_target, mask)  # with an action chunk: every offset
+    total = cfg.alpha_feat * l_feat + cfg.alpha_coord * l_coord + cfg.alpha_joint * joint.pop(
+        "train")
+    losses = {"loss_feat": l_feat, "loss_coord": l_coord, **joint}
     if neutral is not None:
         state = out["state"]
         l_neutral = masked_mse(state, torch.zeros_like(state), neutral & mask)

@@ -13,6 +13,8 @@ Two entry points computing the same function (a test proves it):
 Both return (per step, or stacked over T at dim 1) a dict::
 
     joint       (B, J)        the joint command to apply after this frame (normalised units)
+    joint_chunk (B, k, J)     with model.action_chunk = k > 1: the commands of this and the
+                              next k-1 steps (dava_core.models.chunking)
     feat_pred   (B, N, v)     predicted next A_feat^{t+1}
     coord_pred  (B, N, 2)     predicted next A_coord^{t+1}
     feat        (B, N, v)     A_feat^t from this image
@@ -31,6 +33,7 @@ import torch
 from torch import Tensor, nn
 
 from dava_core.models.attention import SpatialAttention
+from dava_core.models.chunking import check_chunk, split_joint
 from dava_core.models.encoder import FCN
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
@@ -79,6 +82,11 @@ class ModelConfig(PlainConfig):
     # constant offsets, and the Layered feature LSTM, whose input they are, saturates: cell
     # states up to 60, a sixth to half of its units pinned at |h| ~1 (docs/models.md).
     value_activation: Literal["linear", "tanh"] = "linear"
+    # Beyond the paper (dava_core.models.chunking): the joint readout also predicts the next
+    # action_chunk - 1 commands, and the closed loop applies the temporal ensemble of them
+    # (weights exp(-chunk_decay * i), i = 0 the oldest prediction). 1: one command, as printed.
+    action_chunk: int = 1
+    chunk_decay: float = 0.01
 
     def __post_init__(self) -> None:
         if self.query not in ("active", "passive"):
@@ -92,6 +100,7 @@ class ModelConfig(PlainConfig):
             raise ValueError(f"query_init_std must be >= 0, got {self.query_init_std}")
         if self.query_norm is not None and self.query_norm <= 0:
             raise ValueError(f"query_norm must be > 0 or null (unbounded), got {self.query_norm}")
+        check_chunk(self.action_chunk, self.chunk_decay)
         if self.value_activation not in VALUE_ACTIVATIONS:
             raise ValueError(f"value_activation must be one of {', '.join(VALUE_ACTIVATIONS)}, "
                              f"got {self.value_activation!r}")
@@ -124,9 +133,11 @@ class VisuomotorAttentionModel(nn.Module):
         self.predictor: LayeredPredictor | SinglePredictor
         if cfg.predictor == "layered":
             self.predictor = LayeredPredictor(feat_dim, coord_dim, joint_dim, cfg.modal_hidden,
-                                              cfg.shared_hidden, cfg.shared_input)
+                                              cfg.shared_hidden, cfg.shared_input,
+                                              joint_outputs=joint_dim * cfg.action_chunk)
         else:
-            self.predictor = SinglePredictor(feat_dim, coord_dim, joint_dim, cfg.single_hidden)
+            self.predictor = SinglePredictor(feat_dim, coord_dim, joint_dim, cfg.single_hidden,
+                                             joint_outputs=joint_dim * cfg.action_chunk)
         qcls = ActiveQuery if cfg.query == "active" else PassiveQuery
         self.query = qcls(self.predictor.query_state_dim, n, cfg.q_dim, hidden=cfg.query_hidden,
                           bias_std=cfg.query_init_std, norm=cfg.query_norm)
@@ -163,11 +174,11 @@ class VisuomotorAttentionModel(nn.Module):
                  query: Tensor, state_vec: Tensor, hw: tuple[int, int], joint_in: Tensor
                  ) -> dict[str, Tensor]:
         feat_pred, coord_pred, joint_pred = self.predictor.readout(readout_in)
-        if self.cfg.joint_residual:
-            joint_pred = joint_pred + joint_in
+        joints = split_joint(joint_pred, self.joint_dim, self.cfg.action_chunk,
+                             joint_in if self.cfg.joint_residual else None)
         n = self.cfg.heads
         return {
-            "joint": joint_pred,
+            **joints,  # "joint" (, "joint_chunk" with an action chunk)
             "feat_pred": feat_pred.reshape(*feat_pred.shape[:-1], n, self.cfg.v_dim),
             "coord_pred": coord_pred.reshape(*coord_pred.shape[:-1], n, 2),
             "feat": att_feat,

@@ -238,7 +238,8 @@ class LayeredPredictor(_Predictor):
 
     def __init__(self, feat_dim: int, coord_dim: int, joint_dim: int, modal_hidden: int = 30,
                  shared_hidden: int = 20,
-                 shared_input: Literal["previous", "current"] = "previous") -> None:
+                 shared_input: Literal["previous", "current"] = "previous",
+                 joint_outputs: int | None = None) -> None:
         super().__init__()
         if shared_input not in ("previous", "current"):
             raise ValueError(f"shared_input must be 'previous' or 'current', got {shared_input!r}")
@@ -255,7 +256,8 @@ class LayeredPredictor(_Predictor):
         self.m = m
         self.out_feat = nn.Linear(m, feat_dim)
         self.out_coord = nn.Linear(m, coord_dim)
-        self.out_joint = nn.Linear(m, joint_dim)
+        # joint_outputs: joint_dim x the action chunk (dava_core.models.chunking)
+        self.out_joint = nn.Linear(m, joint_outputs or joint_dim)
 
     def readout_input(self, state: State) -> Tensor:
         return state[0][:, :3 * self.m]  # [h_feat, h_coord, h_joint]
@@ -269,14 +271,15 @@ class LayeredPredictor(_Predictor):
 class SinglePredictor(_Predictor):
     """One LSTM over [A_feat, A_coord, joint] predicting all three (the Single ablation)."""
 
-    def __init__(self, feat_dim: int, coord_dim: int, joint_dim: int, hidden: int = 50) -> None:
+    def __init__(self, feat_dim: int, coord_dim: int, joint_dim: int, hidden: int = 50,
+                 joint_outputs: int | None = None) -> None:
         super().__init__()
         self.bank = LSTMBank({"feat": feat_dim, "coord": coord_dim, "joint": joint_dim},
                              [CellSpec("single", hidden, ("feat", "coord", "joint"))],
                              [["single"]])
         self.query_cell = "single"
         self.dims = (feat_dim, coord_dim, joint_dim)
-        self.out = nn.Linear(hidden, feat_dim + coord_dim + joint_dim)
+        self.out = nn.Linear(hidden, feat_dim + coord_dim + (joint_outputs or joint_dim))
 
     def readout_input(self, state: State) -> Tensor:
         return state[0]

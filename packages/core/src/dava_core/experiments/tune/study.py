@@ -115,13 +115,11 @@ class Tuner:
                         return str(run_id)
                 except tr.MlflowException:
                     pass
-            commit, dirty = tr.git_state()
             run = self.client.create_run(self.experiment_id, run_name=f"tune-{self.spec.study}",
                                          tags={TAG_STUDY: self.spec.study,
                                                TAG_TUNE_FILE: str(self.spec.path),
                                                "optuna.storage": safe_url(self.url),
-                                               tr.TAG_GIT_COMMIT: commit,
-                                               tr.TAG_GIT_DIRTY: str(dirty).lower()})
+                                               **tr.provenance_tags("dava-tune")})
             run_id = run.info.run_id
             s = self.spec
             tr.log_params(self.client, run_id, {
