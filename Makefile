@@ -16,13 +16,14 @@ export PYOPENGL_PLATFORM ?= egl
 PACKAGES := packages/sim packages/core packages/baselines
 INSTALL_INPUTS := constraints.txt pyproject.toml $(addsuffix /pyproject.toml,$(PACKAGES))
 
-.PHONY: help install table analysis test test-full collect lint bench ui tune-ui clean
+.PHONY: help install table smoke analysis test test-full collect lint bench ui tune-ui clean
 
 # Plain `make`: what each target does.
 help:
 	@echo "dava: make <target>"
 	@echo "  table        Table I: collect, train the six models + expert + blind reference, report"
 	@echo "               (TABLE_PRESET=smoke: about a minute; SEEDS=0,1,2 for a committed table)"
+	@echo "  smoke        the whole chain on a tiny dataset in about a minute (numbers meaningless)"
 	@echo "  analysis     Table II, the LSTM-state PCA and the generalisation tests of the last table"
 	@echo "  test         the fast tier of the tests (a few minutes; skips those marked slow)"
 	@echo "  test-full    every test (what CI runs; under 20 minutes on 2 cores)"
@@ -45,7 +46,7 @@ $(STAMP): $(INSTALL_INPUTS)
 	@echo "dava: .venv ready"
 
 DATA := data/tooluse.h5
-# The quick and cpu presets' dataset (data.name=quick, docs/models.md "Training recipe"): two
+# The quick and cpu presets' dataset (data.name=quick, docs/models.md "The current recipe"): two
 # demonstrations per training layout (24 per motion), positions jittered by up to 3 cm. Seed 1:
 # seed 0's draw puts one distant bottle 1 cm beyond the distant range, where the drag fails.
 QUICK_COLLECT = --jitter 0.03 --demos-per-layout 2 --seed 1
@@ -83,6 +84,11 @@ table: install
 	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \
 	echo "dava: compare the runs in the MLflow UI: make ui  (then open http://127.0.0.1:$${DAVA_UI_PORT:-5000}, experiment $(TABLE_EXPERIMENT))"; \
 	exit $$status
+
+# The one-minute chain (collect -> train -> rollouts -> report) on a tiny dataset: the check that
+# everything runs, not a result.
+smoke:
+	@$(MAKE) --no-print-directory table TABLE_PRESET=smoke
 
 # Table II (which head follows which target), the LSTM-state PCA (Fig. 9) and the generalisation
 # tests (untrained tools, distractors, relocation) for the models of the last `make table`.

@@ -67,7 +67,7 @@ class FCNAttentionConfig(PlainConfig):
     temperature: float = 1e-4
     heatmap_size: float = 0.1
     # the joint head predicts the command minus the input joints (the attention family's
-    # `joint_residual`, docs/models.md); off: the command itself
+    # `joint_residual`, docs/notebook/recipe-search.md); off: the command itself
     joint_residual: bool = False
     # the next commands too, and their temporal ensemble in the closed loop
     # (dava_core.models.chunking); 1: one command per step

@@ -55,7 +55,7 @@ class VanillaFCNConfig(PlainConfig):
     feat_dim: int = 30
     rnn_units: int = 50
     # the joint head predicts the command minus the input joints (the attention family's
-    # `joint_residual`, docs/models.md); off: the command itself
+    # `joint_residual`, docs/notebook/recipe-search.md); off: the command itself
     joint_residual: bool = False
     # the next commands too, and their temporal ensemble in the closed loop
     # (dava_core.models.chunking); 1: one command per step

@@ -3,7 +3,8 @@
 It sees no image and no joint; the evaluator tells it the motion (which a model must choose
 from the image). Its success says how much of a motion the layout's variation leaves to
 vision: where a trained model scores below it, the model's reach is worse than ignoring where
-the bottle and the tool stand. Measured on the quick dataset (docs/models.md, "Where the search
+the bottle and the tool stand. Measured on the quick dataset (docs/notebook/recipe-search.md,
+"Where the search
 stands"): 15/16/14 of 30 on the Table I layouts, more than any model trained on raw frames.
 
     dava-eval --mean-plan data/quick.h5 --out eval/mean_plan

@@ -3,7 +3,8 @@
 The scene is a fixed camera over a fixed table: what varies between demonstrations (where the
 bottle and the tool stand, where the arm is) is a few pixels of low contrast against the tan
 table, which a 3-layer FCN of [0, 1] frames does not pick out from the 72 training frames. Measured
-on the task's own frames (``dava_core.training.learnability.task_frame_check``, docs/models.md):
+on the task's own frames (``dava_core.training.learnability.task_frame_check``,
+docs/notebook/recipe-search.md):
 trained to output the bottle's image position, Active+Layered stays at the mean guess on raw
 frames and reads it to ~0.02 with its closest head on the bottle once the mean frame is
 subtracted and the residual scaled by 4. The paper does not say how its images were

@@ -161,7 +161,8 @@ class SequenceLightningModule(L.LightningModule):
         ``attention_lr_scale`` != 1 puts the model's ``attention_parameters()`` (what decides
         where the heads look) in their own group at ``lr * attention_lr_scale``: under Adam a
         high rate grows the keys and queries until every softmax is one-hot on a static cell
-        before the predictor can say which cell matters (docs/models.md, "Training recipe")."""
+        before the predictor can say which cell matters (docs/notebook/recipe-search.md, "Training
+        recipe")."""
         lr = float(self.hparams["lr"])
         opt = torch.optim.Adam(self.param_groups(lr), lr=lr)
         if self.hparams.get("lr_schedule", "constant") == "constant":

@@ -8,7 +8,7 @@ the joint prediction with the command applied after frame t::
     L_joint = MSE(joint_pred^t, target^t)             closed loop computes at t+1; target^t =
                                                       the dataset's ``action`` (the command the
                                                       robot executes, not the lagging observed
-                                                      joints: docs/models.md)
+                                                      joints: docs/notebook/recipe-search.md)
     L = alpha_feat L_feat + alpha_coord L_coord + alpha_joint L_joint (+ neutral_weight L_neutral)
 
 By default gradients flow through both sides of L_feat / L_coord (the lab's practice: the

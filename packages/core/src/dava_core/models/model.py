@@ -63,24 +63,27 @@ class ModelConfig(PlainConfig):
     shared_hidden: int = 20
     shared_input: Literal["previous", "current"] = "previous"  # eq. 5 as printed: h_modal^{t-1}
     single_hidden: int = 50  # not in the paper: ~ the layered model's parameter count
-    # Left open by the paper (docs/models.md): the softmax temperature (null = sqrt(P), as
+    # Left open by the paper (docs/notebook/recipe-search.md): the softmax temperature (null =
+    # sqrt(P), as
     # printed; 1 lets the heads find small objects) and the spread of the initial queries.
     attention_temperature: float | None = 1.0
     attention_normalize: bool = False  # cosine logits in [-1/tau, 1/tau] (attention.py)
     query_init_std: float = 1.0
     # Every head's query rescaled to this L2 norm (null: unbounded, as printed). The Active MLP's
     # output otherwise grows to norm 50-170 under lr 3e-3 (Passive queries stay at 3-4.5) and
-    # every heatmap turns one-hot on a fixed cell (docs/models.md, "query norm").
+    # every heatmap turns one-hot on a fixed cell (docs/notebook/recipe-search.md, "query norm").
     query_norm: float | None = None
     fcn_padding: Literal["zeros", "replicate"] = "zeros"  # FCN1/FCN2 border padding
     # The joint readout predicts the command minus the input joints (both normalised), so the
-    # output is anchored to where the arm is (docs/models.md, "joint residual"). Off: the
+    # output is anchored to where the arm is (docs/notebook/recipe-search.md, "joint residual").
+    # Off: the
     # readout gives the command itself, as printed.
     joint_residual: bool = False
     # FCN2's last layer: "linear" (as printed) or "tanh", which bounds V_feat (and so a_feat, a
     # convex combination of it) to (-1, 1). Linear values reach |a_feat| ~10-40 with large
     # constant offsets, and the Layered feature LSTM, whose input they are, saturates: cell
-    # states up to 60, a sixth to half of its units pinned at |h| ~1 (docs/models.md).
+    # states up to 60, a sixth to half of its units pinned at |h| ~1
+    # (docs/notebook/recipe-search.md).
     value_activation: Literal["linear", "tanh"] = "linear"
     # Beyond the paper (dava_core.models.chunking): the joint readout also predicts the next
     # action_chunk - 1 commands, and the closed loop applies the temporal ensemble of them

@@ -4,7 +4,8 @@ trains on demonstrations only).
 
 A behaviour-cloned policy sees only the expert's states in training; in closed loop its own
 small errors take it to states no demonstration shows, and there it has never been told what
-to do (docs/models.md, "Where the search stands": the teacher-forced probes improve while the
+to do (docs/notebook/recipe-search.md, "Where the search stands": the teacher-forced probes improve
+while the
 closed loop does not). Here the policy drives the arm, and the expert's plan, which is
 time-indexed and re-planned at every stage from the scene's true state, is the label:
 

@@ -107,7 +107,7 @@ def blob_check(model_name: str, steps: int = 200, lr: float = 3e-3, blob: int = 
     ``t`` >= 8: the layered predictor reads the coordinates two steps late (eq. 5 feeds
     h_shared^t the modal states of t-1, and h_joint reads h_shared^{t-1}), so with 4 steps its
     readout has barely seen the blob (measured: heads on the blob, position still the mean).
-    lr 3e-3: the training recipe's (docs/models.md)."""
+    lr 3e-3: the training recipe's (docs/notebook/recipe-search.md)."""
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     module = build_module(model_name, joint_dim=2, model=model, loss=loss, lr=lr,

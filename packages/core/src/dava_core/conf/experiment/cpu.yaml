@@ -3,7 +3,7 @@
 # resumable: re-run the same command after an interruption and killed cells continue from their
 # last checkpoint). The success curve every 100 epochs. Measured so far, longer training loses
 # the pick (140 epochs: 0, 1 and 0 of 30 in three runs) and 128x128 frames do not help either
-# (README, "presets"; docs/models.md): no recipe longer than quick has been found worth running.
+# (README, "presets"; docs/notebook/recipe-search.md): no recipe longer than quick has been found worth running.
 #   dava-train --multirun --config-dir sweeps --config-name table1 experiment=cpu seed=0
 defaults:
   - quick

@@ -1,6 +1,6 @@
 # @package _global_
 # `make table` on a 2-core CPU: all six models + the expert, one seed, in about 61 minutes.
-# The recipe (docs/models.md, "Training recipe"; every lever measured there): command labels,
+# The recipe (docs/notebook/recipe-search.md, "Training recipe"; every lever measured there): command labels,
 # the quick dataset (`make collect`: 24 demonstrations per motion, 3 cm position jitter), the
 # picking episodes taken three times per epoch, Adam lr 3e-3 annealed by a cosine to 3e-5, gradient
 # clipping at 1, bf16 autocast where the CPU has it natively (trainer.precision=auto; fp32
@@ -10,7 +10,7 @@
 # sequence's input images held at its first frame: the start must be chosen from it; not for
 # FCN Attention, recipe/quick/fcn_attention.yaml), the model's input frames centred on the
 # mean training frame x 4 (data.frame_gain; on raw frames no model reads where the bottle is:
-# the task-frame check, docs/models.md), tail hold 12 (every training sequence continued 12
+# the task-frame check, docs/notebook/recipe-search.md), tail hold 12 (every training sequence continued 12
 # steps at its final rest: the closed loop runs past the demonstration's end), and for the
 # attention family the
 # queries at a fixed norm, tanh feature values and no bi-directional attention terms

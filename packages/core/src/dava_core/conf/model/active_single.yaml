@@ -15,10 +15,10 @@ modal_hidden: 30
 shared_hidden: 20
 shared_input: previous        # eq. 5 as printed: h_modal^{t-1}
 single_hidden: 50             # the single predictor's LSTM (not in the paper)
-attention_temperature: 1.0    # softmax(K.Q / tau); the paper prints sqrt(HW) = 8 (docs/models.md)
-attention_normalize: false    # true: cosine logits in [-1/tau, 1/tau], never one-hot (docs/models.md)
-query_init_std: 1.0           # spread of the initial per-head queries (docs/models.md)
-fcn_padding: zeros            # FCN1/FCN2 border padding: zeros | replicate (docs/models.md)
+attention_temperature: 1.0    # softmax(K.Q / tau); the paper prints sqrt(HW) = 8 (docs/notebook/recipe-search.md)
+attention_normalize: false    # true: cosine logits in [-1/tau, 1/tau], never one-hot (docs/notebook/recipe-search.md)
+query_init_std: 1.0           # spread of the initial per-head queries (docs/notebook/recipe-search.md)
+fcn_padding: zeros            # FCN1/FCN2 border padding: zeros | replicate (docs/notebook/recipe-search.md)
 alpha_feat: 0.001
 alpha_coord: 0.0001
 alpha_joint: 0.9

@@ -3,7 +3,7 @@ max_epochs: 15000
 lr: 0.001
 lr_schedule: constant   # constant | cosine (annealed per epoch to lr * lr_min_ratio)
 lr_min_ratio: 0.01
-attention_lr_scale: 1.0  # x lr for what decides where the heads look (keys, queries; docs/models.md)
+attention_lr_scale: 1.0  # x lr for what decides where the heads look (keys, queries; docs/notebook/recipe-search.md)
 optimizer: adam
 gradient_clip_val: null
 accelerator: auto

@@ -1,4 +1,4 @@
-# The cpu preset uses the quick recipe's model settings (docs/models.md).
+# The cpu preset uses the quick recipe's model settings (docs/notebook/recipe-search.md).
 defaults:
   - /recipe/quick/active_layered@_here_
   - _self_

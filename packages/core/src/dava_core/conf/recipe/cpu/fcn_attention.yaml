@@ -1,4 +1,4 @@
-# The cpu preset uses the quick recipe's settings (docs/models.md).
+# The cpu preset uses the quick recipe's settings (docs/notebook/recipe-search.md).
 defaults:
   - /recipe/quick/fcn_attention@_here_
   - _self_

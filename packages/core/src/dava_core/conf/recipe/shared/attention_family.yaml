@@ -1,5 +1,5 @@
 # The quick (and cpu) recipe's model settings for the four attention variants, in one place:
-# recipe/quick/<variant>.yaml include this file (docs/models.md, "Training recipe").
+# recipe/quick/<variant>.yaml include this file (docs/notebook/recipe-search.md, "Training recipe").
 model:
   alpha_feat: 0.0   # the bi-directional attention terms collapse the heads at lr 3e-3
   alpha_coord: 0.0
