@@ -1,5 +1,5 @@
 """The generalisation conditions and their table (the end-to-end run on trained smoke models is
-in tests/orchestration/test_e2e.py)."""
+in tests/experiments/test_e2e.py)."""
 
 from __future__ import annotations
 

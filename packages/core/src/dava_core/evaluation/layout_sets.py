@@ -14,7 +14,7 @@ training         the paper's four positions per motion (``dava_sim.layouts.train
 
 Both sampled sets keep >= 3 cm from every training position and are drawn from disjoint seed
 ranges (test seeds stop below 900000), so no layout is in two sets
-(``tests/rollout/test_layout_sets.py``). A lever measured on the test set is a choice made on
+(``tests/evaluation/test_layout_sets.py``). A lever measured on the test set is a choice made on
 the test set: measure it with ``eval.layout_set=selection``.
 """
 

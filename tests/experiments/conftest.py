@@ -1,4 +1,4 @@
-"""Fixtures for the orchestration tests: a real sqlite MLflow store per test, no mocks."""
+"""Fixtures for the experiments tests (dava_core.experiments): a real sqlite MLflow store per test, no mocks."""
 
 from __future__ import annotations
 
