@@ -35,6 +35,7 @@ import dava_core.models.family  # noqa: F401  (registers the four variants)
 import dava_core.training.train as train_mod
 import lightning as L
 import torch
+from dava_core.experiments.app_logging import tidy_library_logging
 from dava_core.experiments.pipeline import fit_from_config
 from dava_core.experiments.tune.trial_config import compose
 from dava_core.models.encoder import conv_layout
@@ -119,6 +120,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
+    tidy_library_logging()
     print(f"quick preset, {a.epochs} epochs per path, {a.threads} torch thread(s), "
           f"{torch.backends.cpu.get_cpu_capability()}")
     for name in a.models:

@@ -1,4 +1,4 @@
-"""Fixtures for the experiments tests (dava_core.experiments): a real sqlite MLflow store per test, no mocks."""
+"""Fixtures for the tests of dava_core.experiments: a real sqlite MLflow store per test."""
 
 from __future__ import annotations
 

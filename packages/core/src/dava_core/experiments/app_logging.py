@@ -37,7 +37,10 @@ def tidy_library_logging() -> None:
                 if type(h) is logging.StreamHandler:  # their console, not a file handler
                     lg.removeHandler(h)
             lg.propagate = True
-    for h in root.handlers:
+    # without an app's handlers (a benchmark, a notebook) the libraries' own consoles print
+    handlers = root.handlers or [h for name in LIBRARY_LOGGERS
+                                 for h in logging.getLogger(name).handlers]
+    for h in handlers:
         if not any(isinstance(f, DropAdverts) for f in h.filters):
             h.addFilter(DropAdverts())
     warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated")
