@@ -3,7 +3,7 @@ SHELL := /bin/bash
 .SHELLFLAGS := -o pipefail -c
 # pip warns about local package mirrors of this machine that do not exist; keep the log readable.
 QUIET_PIP := 2> >(grep -v "is ignored: it is neither" >&2)
-# make test-full's pytest-xdist workers (one per core of a 2-core machine; PYTEST_WORKERS= runs
+# make test's and make test-full's pytest-xdist workers (one per core of a 2-core machine; PYTEST_WORKERS= runs
 # the suite in one process)
 PYTEST_WORKERS ?= -n 2 --dist loadfile
 PYTHON ?= python3
@@ -107,9 +107,9 @@ collect: install
 	$(BIN)/dava-collect --out data/quick.h5 $(QUICK_COLLECT)
 
 # The fast tier: everything but the tests marked slow (training runs, sweeps, studies, the
-# full expert protocol). test-full is the whole suite, in two worker processes.
+# full expert protocol). test-full is the whole suite. Both in two worker processes.
 test: install
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -m "not slow" $(PYTEST_WORKERS)
 
 test-full: install
 	$(BIN)/python -m pytest $(PYTEST_WORKERS)
