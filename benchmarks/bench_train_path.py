@@ -29,6 +29,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import dava_baselines  # noqa: F401  (registers the baselines)
 import dava_core.models.family  # noqa: F401  (registers the four variants)
@@ -73,20 +74,10 @@ def training_path(path: str):
     """The settings of ``path`` for the block."""
     with contextlib.ExitStack() as stack:
         if path == "before":  # keep torch's fill: fit_model's wrapper made a no-op
-            stack.enter_context(_patched(train_mod, "no_uninitialised_fill",
-                                         contextlib.nullcontext))
+            stack.enter_context(mock.patch.object(train_mod, "no_uninitialised_fill",
+                                                  contextlib.nullcontext))
         stack.enter_context(conv_layout(path == "today"))
         yield
-
-
-@contextlib.contextmanager
-def _patched(module, name: str, value):
-    before = getattr(module, name)
-    setattr(module, name, value)
-    try:
-        yield
-    finally:
-        setattr(module, name, before)
 
 
 def run(name: str, path: str, epochs: int) -> tuple[EpochClock, int, dict[str, torch.Tensor]]:

@@ -61,7 +61,7 @@ class ConvEncoder(nn.Module):
         self.out_channels = int(filters[-1])
 
     def forward(self, x: Tensor) -> Tensor:
-        return in_conv_layout(self.net, x, self.training)
+        return in_conv_layout(self.net, x)
 
 
 class ConvDecoder(nn.Module):
@@ -82,4 +82,4 @@ class ConvDecoder(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, x: Tensor) -> Tensor:
-        return in_conv_layout(self.net, x, self.training)
+        return in_conv_layout(self.net, x)

@@ -80,10 +80,9 @@ class ModelPolicy:
         self._batch: int | None = None
         # a model trained with an action chunk is run through its temporal ensemble
         # (dava_core.models.chunking): the command at t averages every prediction made for t
-        model_cfg = dict(module.hparams.get("model") or {})
-        chunk = int(model_cfg.get("action_chunk", 1) or 1)
-        self.ensemble = (TemporalEnsemble(chunk, float(model_cfg.get("chunk_decay", 0.01)))
-                         if chunk > 1 else None)
+        cfg = getattr(self.model, "cfg", None)  # the model's own validated config
+        chunk = int(getattr(cfg, "action_chunk", 1))
+        self.ensemble = TemporalEnsemble(chunk, cfg.chunk_decay) if chunk > 1 else None
 
     @property
     def image_size(self) -> tuple[int, int]:

@@ -47,10 +47,10 @@ class FCN(nn.Module):
         self.out_channels = out_channels
 
     def forward(self, image: Tensor) -> Tensor:
-        return in_conv_layout(self.net, image, self.training)
+        return in_conv_layout(self.net, image)
 
 
-def in_conv_layout(net: nn.Module, x: Tensor, training: bool = False) -> Tensor:
+def in_conv_layout(net: nn.Module, x: Tensor) -> Tensor:
     """``net(x)`` for ``x`` (B, C, H, W), with the convolutions run channels_last on a CPU.
 
     oneDNN's CPU convolutions work in channels_last and copy any other layout in and out at
