@@ -12,13 +12,18 @@ validation every epoch, no success curve or probes):
 * ``today``: no fill and channels_last convolutions in training and evaluation
   (``dava_core.models.encoder.in_conv_layout``): other rounding, so the weights differ in the
   last bits and the validation losses are printed side by side.
+* ``tbptt``: today's path with truncated BPTT (``trainer.tbptt_steps``, ``--tbptt-steps``,
+  dava_core.data.windows): every batch cut into windows, one update each, the recurrent state
+  carried across. The same frames per epoch, more updates: "s to loss" is the figure to read.
 
 "s to loss": training seconds (validation excluded) until a path's validation joint loss first
-comes within 1% of the ``before`` path's final one (other rounding cannot be expected to hit it
+comes within 1% of the reference path's final one (the first of ``--paths``, ``before`` by
+default) (other rounding cannot be expected to hit it
 exactly); ``-`` when it never does within the epochs.
 
 Usage: .venv/bin/python benchmarks/bench_train_path.py [--models active_layered ...]
-       [--epochs 3] [--threads 1]      (data/quick.h5 first: `make collect`)
+       [--epochs 3] [--threads 1] [--paths before "no fill" today tbptt] [--tbptt-steps 44]
+       (data/quick.h5 first: `make collect`)
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ from dava_core.models.encoder import conv_layout
 
 MODELS = ("active_layered", "vanilla_fcn", "fcn_attention", "active_single", "passive_layered",
           "passive_single")
-PATHS = ("before", "no fill", "today")
+PATHS = ("before", "no fill", "today", "tbptt")
 
 
 class EpochClock(L.Callback):
@@ -76,15 +81,17 @@ def training_path(path: str):
         if path == "before":  # keep torch's fill: fit_model's wrapper made a no-op
             stack.enter_context(mock.patch.object(train_mod, "no_uninitialised_fill",
                                                   contextlib.nullcontext))
-        stack.enter_context(conv_layout(path == "today"))
+        stack.enter_context(conv_layout(path in ("today", "tbptt")))
         yield
 
 
-def run(name: str, path: str, epochs: int) -> tuple[EpochClock, int, dict[str, torch.Tensor]]:
+def run(name: str, path: str, epochs: int, tbptt_steps: int
+        ) -> tuple[EpochClock, int, dict[str, torch.Tensor]]:
     with tempfile.TemporaryDirectory() as tmp:
+        windows = [f"trainer.tbptt_steps={tbptt_steps}"] if path == "tbptt" else []
         cfg = compose(["experiment=quick", f"model={name}", f"trainer.max_epochs={epochs}",
                        "trainer.val_every_n_epochs=1", "eval.curve_every_n_epochs=0",
-                       "eval.attention_probe_every_n_epochs=0"], Path(tmp))
+                       "eval.attention_probe_every_n_epochs=0", *windows], Path(tmp))
         if not Path(cfg.data.path).exists():
             sys.exit(f"bench_train_path: no dataset at {cfg.data.path}; run `make collect`")
         clock = EpochClock()
@@ -109,29 +116,34 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=list(MODELS))
     ap.add_argument("--epochs", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS,
+                    help="the first is the reference of the ratios")
+    ap.add_argument("--tbptt-steps", type=int, default=44)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     tidy_library_logging()
     print(f"quick preset, {a.epochs} epochs per path, {a.threads} torch thread(s), "
           f"{torch.backends.cpu.get_cpu_capability()}")
     for name in a.models:
-        results = {p: run(name, p, a.epochs) for p in PATHS}
-        base_clock, steps, base_w = results["before"]
+        results = {p: run(name, p, a.epochs, a.tbptt_steps) for p in a.paths}
+        ref = a.paths[0]
+        base_clock, steps, base_w = results[ref]
         target = base_clock.val_loss[-1]
         base_ups = steps / sum(base_clock.train_s)
         base_to = seconds_to(base_clock, target)
-        print(f"\n{name}: {steps} updates per path; target validation joint loss {target:.3e} "
-              "('final loss': a path's last one relative to it)")
-        print(f"  {'path':8s} {'updates/s':>9s} {'x before':>8s} {'s to loss':>9s} "
-              f"{'x before':>8s} {'same weights':>12s} {'final loss':>10s}  "
+        print(f"\n{name}: {ref} makes {steps} updates; target validation joint loss "
+              f"{target:.3e}, {ref}'s last ('final loss': a path's last one relative to it); "
+              f"tbptt: windows of {a.tbptt_steps} steps")
+        print(f"  {'path':8s} {'updates':>7s} {'updates/s':>9s} {'x ' + ref:>9s} "
+              f"{'s to loss':>9s} {'x ' + ref:>9s} {'same weights':>12s} {'final loss':>10s}  "
               "validation joint loss per epoch")
         for path, (clock, n, w) in results.items():
             ups = n / sum(clock.train_s)
             to = seconds_to(clock, target)
             same = all(torch.equal(w[k], base_w[k]) for k in base_w)
-            speed = f"{base_to / to:8.2f}" if to and base_to else f"{'-':>8s}"
+            speed = f"{base_to / to:9.2f}" if to and base_to else f"{'-':>9s}"
             rel = clock.val_loss[-1] / target - 1
-            print(f"  {path:8s} {ups:9.3f} {ups / base_ups:8.2f} "
+            print(f"  {path:8s} {n:7d} {ups:9.3f} {ups / base_ups:9.2f} "
                   f"{(f'{to:.0f}' if to else '-'):>9s} {speed} {str(same):>12s} {rel:+10.1e}  "
                   + " ".join(f"{v:.3e}" for v in clock.val_loss))
 

@@ -264,3 +264,17 @@ def test_precision_auto_is_settled_before_the_cell_is_named(tmp_path: Path) -> N
     bad = _compose("config", ["trainer.precision=bf17"], tmp_path)
     with pytest.raises(dc.ConfigError, match="trainer.precision='bf17': valid: auto"):
         dc.validate(bad, check_dataset=False)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["trainer.tbptt_steps=1"], "trainer.tbptt_steps must be a whole number of steps >= 2"),
+    (["trainer.tbptt_steps=-4"], "trainer.tbptt_steps must be a whole number of steps >= 2"),
+    (["trainer.tbptt_steps=40", "data.bucket_by_length=false"],
+     "trainer.tbptt_steps > 0 needs data.bucket_by_length=true"),
+])
+def test_tbptt_steps_are_checked_at_start_up(overrides: list[str], message: str,
+                                             tmp_path: Path) -> None:
+    cfg = _compose("config", overrides, tmp_path)
+    with pytest.raises(dc.ConfigError, match=message):
+        dc.validate(cfg, check_dataset=False)
+    dc.validate(_compose("config", ["trainer.tbptt_steps=40"], tmp_path), check_dataset=False)

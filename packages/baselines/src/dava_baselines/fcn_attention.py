@@ -141,10 +141,16 @@ class FCNAttention(nn.Module):
 
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
         """images ``(B, T, 3, H, W)`` in [0, 1], joints ``(B, T, J)`` -> dict of ``(B, T, ...)``."""
+        return self.forward_from(images, joints, None)[0]
+
+    def forward_from(self, images: Tensor, joints: Tensor, state: State | None
+                     ) -> tuple[dict[str, Tensor], State]:
+        """:meth:`forward` from ``state`` (None: the initial state), and the state after the
+        last step (a window of a longer sequence: dava_core.data.windows)."""
         b, t = images.shape[:2]
         coords, maps, feat = self.encode(images.flatten(0, 1))  # all B*T frames at once
         x = torch.cat([coords.reshape(b, t, -1), joints], -1)
-        h, _ = self.rnn(x, self.init_state(b))
+        h, last = self.rnn(x, self.init_state(b) if state is None else state)
         commands, coord_pred, image_pred = self.decode(h.flatten(0, 1), feat,
                                                        joints.flatten(0, 1))
 
@@ -153,4 +159,4 @@ class FCNAttention(nn.Module):
 
         return {**{k: seq(v) for k, v in commands.items()}, "image_pred": seq(image_pred),
                 "coords": seq(coords),
-                "coord_pred": seq(coord_pred), "heatmaps": seq(maps)}
+                "coord_pred": seq(coord_pred), "heatmaps": seq(maps)}, last

@@ -40,9 +40,10 @@ class _BaselineModule(SequenceLightningModule):
         """Teacher forcing: ``(B, T, 3, H, W)`` in [0, 1], ``(B, T, J)`` -> dict of (B, T, ...)."""
         return self.model(images, joints)
 
-    def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
-        out = self.model(batch["image"], batch["joint_in"])
-        return next_step_losses(out, batch, self.loss_config)
+    def sequence_losses(self, batch: dict[str, Tensor], state: Any
+                        ) -> tuple[dict[str, Tensor], Any]:
+        out, last = self.model.forward_from(batch["image"], batch["joint_in"], state)
+        return next_step_losses(out, batch, self.loss_config), last
 
 
 class VanillaFCNModule(_BaselineModule):

@@ -130,10 +130,17 @@ class VanillaFCN(nn.Module):
 
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
         """images ``(B, T, 3, H, W)`` in [0, 1], joints ``(B, T, J)`` -> dict of ``(B, T, ...)``."""
+        return self.forward_from(images, joints, None)[0]
+
+    def forward_from(self, images: Tensor, joints: Tensor, state: State | None
+                     ) -> tuple[dict[str, Tensor], State]:
+        """:meth:`forward` from ``state`` (None: the initial state), and the state after the
+        last step (a window of a longer sequence: dava_core.data.windows)."""
         b, t = images.shape[:2]
         feat = self.encode(images.flatten(0, 1)).reshape(b, t, -1)
-        h, _ = self.rnn(torch.cat([feat, joints], -1), self.init_state(b))
+        h, last = self.rnn(torch.cat([feat, joints], -1),
+                           self.init_state(b) if state is None else state)
         commands, image_pred = self.decode(h.flatten(0, 1), joints.flatten(0, 1))
         return {**{k: v.reshape(b, t, *v.shape[1:]) for k, v in commands.items()},
                 "image_pred": image_pred.reshape(b, t, *image_pred.shape[1:]),
-                "feat": feat}
+                "feat": feat}, last

@@ -33,6 +33,7 @@ from torch.utils.data import DataLoader, Sampler
 from torch.utils.data import Dataset as TorchDataset
 
 from dava_core.data.normalize import Normalizer
+from dava_core.data.windows import WindowedLoader
 
 NEUTRAL_PHASE = "neutral"
 
@@ -297,10 +298,14 @@ class LengthBucketSampler(Sampler[list[int]]):
         return iter(self._batches())
 
     def __len__(self) -> int:
+        return len(self.batch_lengths())
+
+    def batch_lengths(self) -> list[int]:
+        """The episode length of each batch an epoch yields (in no particular order)."""
         counts: dict[int, int] = {}
         for n in self.lengths:
             counts[n] = counts.get(n, 0) + 1
-        return sum(-(-c // self.batch_size) for c in counts.values())
+        return [n for n, c in sorted(counts.items()) for _ in range(-(-c // self.batch_size))]
 
 
 def repeat_motions(episodes: Sequence[Episode], repeat: Mapping[str, int]) -> list[Episode]:
@@ -333,6 +338,10 @@ class DemoDataModule(L.LightningDataModule):
             (:class:`LengthBucketSampler`), so short episodes are not padded to long ones.
         motion_repeat: ``{motion: k}``, each training episode of that motion taken k times per
             epoch (:func:`repeat_motions`); the normalisation is fitted on the episodes once.
+        tbptt_steps: > 0 cuts every training batch into windows of this many steps, one
+            optimiser update each, the recurrent state carried across
+            (:mod:`dava_core.data.windows`); needs ``bucket_by_length``. 0: whole sequences.
+            Validation always runs whole sequences.
     """
 
     def __init__(
@@ -345,8 +354,17 @@ class DemoDataModule(L.LightningDataModule):
         shuffle: bool = True,
         bucket_by_length: bool = False,
         motion_repeat: Mapping[str, int] | None = None,
+        tbptt_steps: int = 0,
     ) -> None:
         super().__init__()
+        if (isinstance(tbptt_steps, bool) or not isinstance(tbptt_steps, int)
+                or tbptt_steps < 0 or tbptt_steps == 1):
+            raise ValueError(f"tbptt_steps must be a whole number >= 2, or 0 for whole "
+                             f"sequences, got {tbptt_steps!r}")
+        if tbptt_steps and not bucket_by_length:
+            raise ValueError("tbptt_steps > 0 needs bucket_by_length=true (a window of a padded "
+                             "batch would carry the state of padding)")
+        self.tbptt_steps = int(tbptt_steps)
         self.path = Path(path)
         self.batch_size = int(batch_size)
         self.joint_range = tuple(float(v) for v in joint_range)
@@ -362,7 +380,7 @@ class DemoDataModule(L.LightningDataModule):
             "path": str(self.path), "batch_size": self.batch_size,
             "joint_range": list(self.joint_range), "augment": asdict(self.augment),
             "num_workers": self.num_workers, "bucket_by_length": self.bucket_by_length,
-            "motion_repeat": self.motion_repeat,
+            "motion_repeat": self.motion_repeat, "tbptt_steps": self.tbptt_steps,
         })
         self._data: Dataset | None = None
         self._normalizer: Normalizer | None = None
@@ -459,14 +477,19 @@ class DemoDataModule(L.LightningDataModule):
         return self.val_set is not None and len(self.val_set) > 0
 
     # ------------------------------------------------------------------ loaders
-    def train_dataloader(self) -> DataLoader:
+    def train_dataloader(self) -> DataLoader | WindowedLoader:
         self._require()
         assert self.train_set is not None
         if self.bucket_by_length:
             lengths = [int(it["joint"].shape[0]) for it in self.train_set.items]
-            return DataLoader(self.train_set, batch_sampler=LengthBucketSampler(
-                lengths, self.batch_size, self.shuffle), collate_fn=Collate(self.augment),
-                num_workers=self.num_workers)
+            sampler = LengthBucketSampler(lengths, self.batch_size, self.shuffle)
+            loader = DataLoader(self.train_set, batch_sampler=sampler,
+                                collate_fn=Collate(self.augment), num_workers=self.num_workers)
+            if not self.tbptt_steps:
+                return loader
+            tail = self.augment.tail_hold_steps if self.augment.enabled else 0
+            return WindowedLoader(loader, self.tbptt_steps,
+                                  [n + tail for n in sampler.batch_lengths()])
         return DataLoader(self.train_set, batch_size=self.batch_size, shuffle=self.shuffle,
                           collate_fn=Collate(self.augment), num_workers=self.num_workers)
 

@@ -35,7 +35,7 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
         augment=dict(cfg.data.augment),
         bucket_by_length=bool(cfg.data.bucket_by_length),
         motion_repeat={str(k): int(v) for k, v in dict(cfg.data.motion_repeat).items()},
-        gradient_clip_val=t.gradient_clip_val,
+        gradient_clip_val=t.gradient_clip_val, tbptt_steps=int(t.get("tbptt_steps", 0) or 0),
         checkpoint_every_n_epochs=int(t.checkpoint_every_n_epochs),
         val_every_n_epochs=int(t.val_every_n_epochs), accelerator=str(t.accelerator),
         devices=int(t.devices), logger=logger, callbacks=list(callbacks),

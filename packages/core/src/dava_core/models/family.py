@@ -28,10 +28,11 @@ class VisuomotorAttentionModule(SequenceLightningModule):
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
         return self.model(images, joints)
 
-    def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
-        out = self.model(batch["image"], batch["joint_in"])
+    def sequence_losses(self, batch: dict[str, Tensor], state: Any
+                        ) -> tuple[dict[str, Tensor], Any]:
+        out, last = self.model.forward_from(batch["image"], batch["joint_in"], state)
         return bidirectional_loss(out, batch["target"], batch["mask"], self.loss_config,
-                                  neutral=batch.get("neutral"))
+                                  neutral=batch.get("neutral")), last
 
 
 def _variant_builder(variant: str) -> Any:

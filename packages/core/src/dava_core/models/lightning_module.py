@@ -20,6 +20,11 @@ metadata, the closed-loop policy - comes from the base)::
             # Use dava_core.models.loss.masked_mse so padded steps never count.
             ...
 
+    or, instead of ``compute_losses``, ``sequence_losses(batch, state) -> (losses, last state)``
+    (``state`` None: the initial state), which also lets the model train on windows of time
+    (``trainer.tbptt_steps``, :mod:`dava_core.data.windows`): each window starts from the state
+    the previous window of its batch ended in, detached.
+
     register_model("my_model", MyModule)   # dava_core.models.registry
     fit_model("my_model", ...)             # dava_core.training.train
 
@@ -52,6 +57,15 @@ from dava_core.models.frame import FrameCentering
 CHECKPOINT_FORMAT = 1
 LR_SCHEDULES = ("constant", "cosine")
 _META_KEY = "dava"
+
+
+def _detached(state: Any) -> Any:
+    """A recurrent state (a tensor, or tuples / lists of them) cut from its graph."""
+    if isinstance(state, Tensor):
+        return state.detach()
+    if isinstance(state, (tuple, list)):
+        return type(state)(_detached(s) for s in state)
+    raise TypeError(f"cannot carry a recurrent state of type {type(state).__name__}")
 
 
 class SequenceLightningModule(L.LightningModule):
@@ -114,7 +128,15 @@ class SequenceLightningModule(L.LightningModule):
 
     def compute_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         """Return ``{"loss": weighted total, "<term>": unweighted term, ...}`` for a batch."""
-        raise NotImplementedError
+        return self.sequence_losses(batch, None)[0]
+
+    def sequence_losses(self, batch: dict[str, Tensor], state: Any
+                        ) -> tuple[dict[str, Tensor], Any]:
+        """``compute_losses`` of a batch whose first step follows ``state`` (None: the
+        initial state), and the recurrent state after its last step."""
+        raise NotImplementedError(
+            f"{type(self).__name__} implements neither compute_losses nor sequence_losses "
+            "(sequence_losses is the one windowed training, trainer.tbptt_steps > 0, needs)")
 
     def frame_centering(self) -> FrameCentering | None:
         """The input-frame centering the ``frame_gain`` hparam asks for (None when 0), for
@@ -136,8 +158,10 @@ class SequenceLightningModule(L.LightningModule):
         frame.fit(mean)
 
     # ------------------------------------------------------------------ Lightning plumbing
-    def _shared_step(self, batch: dict[str, Tensor], stage: str) -> Tensor:
-        losses = self.compute_losses(batch)
+    def _shared_step(self, batch: dict[str, Tensor], stage: str,
+                     losses: dict[str, Tensor] | None = None) -> Tensor:
+        if losses is None:
+            losses = self.compute_losses(batch)
         if "loss" not in losses:
             raise KeyError(f"{type(self).__name__}.compute_losses must return a 'loss' key, "
                            f"got {sorted(losses)}")
@@ -148,7 +172,25 @@ class SequenceLightningModule(L.LightningModule):
         return losses["loss"]
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        return self._shared_step(batch, "train")
+        if "window" not in batch:
+            return self._shared_step(batch, "train")
+        return self._shared_step(batch, "train", self._window_losses(batch))
+
+    def _window_losses(self, batch: dict[str, Any]) -> dict[str, Tensor]:
+        """Truncated BPTT (:mod:`dava_core.data.windows`): window j > 0 of a batch starts from
+        the state window j - 1 ended in, detached, so no gradient crosses the cut."""
+        state = None
+        if batch["window"] > 0:
+            carry = getattr(self, "_carry", None)
+            if carry is None or carry[0] != batch["window_batch"]:
+                raise RuntimeError(
+                    f"window {batch['window']} of training batch {batch['window_batch']} came "
+                    "without the state of the window before it; the windows of a batch must "
+                    "reach training_step in order (dava_core.data.windows.WindowedLoader)")
+            state = carry[1]
+        losses, last = self.sequence_losses(batch, state)
+        self._carry = (batch["window_batch"], _detached(last))
+        return losses
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         return self._shared_step(batch, "val")

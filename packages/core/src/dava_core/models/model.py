@@ -216,12 +216,19 @@ class VisuomotorAttentionModel(nn.Module):
     # ------------------------------------------------------------------ teacher forcing
     def forward(self, images: Tensor, joints: Tensor) -> dict[str, Tensor]:
         """images ``(B, T, 3, H, W)`` in [0, 1], joints ``(B, T, J)`` -> dict of ``(B, T, ...)``."""
+        return self.forward_from(images, joints, None)[0]
+
+    def forward_from(self, images: Tensor, joints: Tensor, state: State | None
+                     ) -> tuple[dict[str, Tensor], State]:
+        """:meth:`forward` from ``state`` (None: :meth:`init_state`), and the state after the
+        last step: a window of a longer sequence (truncated BPTT, dava_core.data.windows)."""
         b, t = images.shape[:2]
         k, v, hw = self.encode(images)  # the one FCN call over all B*T frames
         bank = self.predictor.bank
         fused = bank.fused()  # block weights assembled once per sequence
         jproj = bank.project_joint(joints, fused)  # teacher-forced joints: all steps at once
-        state = self.init_state(b)
+        if state is None:
+            state = self.init_state(b)
         hs, cs = [], []
         # Per-step views by unbind, not k[:, i]: the backward of T selects writes T full-size
         # zero gradients and adds them up (a third of a training step, measured); unbind's
@@ -246,7 +253,8 @@ class VisuomotorAttentionModel(nn.Module):
                 hs.append(state[0]), cs.append(state[1])
         h_all, c_all = torch.stack(hs, 1), torch.stack(cs, 1)
         # The readout does not feed back, so it runs once over all steps.
-        return self._outputs(self.predictor.readout_input((h_all.flatten(0, 1), c_all)
-                                                          ).reshape(b, t, -1),
-                             feats, coords, heats, queries, torch.cat([h_all, c_all], -1), hw,
-                             joints)
+        out = self._outputs(self.predictor.readout_input((h_all.flatten(0, 1), c_all)
+                                                         ).reshape(b, t, -1),
+                            feats, coords, heats, queries, torch.cat([h_all, c_all], -1), hw,
+                            joints)
+        return out, state

@@ -44,6 +44,7 @@ def fit_model(
     bucket_by_length: bool = False,
     motion_repeat: dict[str, int] | None = None,
     gradient_clip_val: float | None = None,
+    tbptt_steps: int = 0,
     checkpoint_every_n_epochs: int = 1,
     val_every_n_epochs: int = 1,
     accelerator: str = "auto",
@@ -62,6 +63,8 @@ def fit_model(
     the attention family); ``accelerator="auto"`` picks CUDA when present, else CPU.
     ``frame_gain`` > 0: the model's input frames minus the training split's mean frame, times
     this gain (:mod:`dava_core.models.frame`).
+    ``tbptt_steps`` > 0: truncated BPTT, each training batch cut into windows of this many
+    steps, one update each (:mod:`dava_core.data.windows`; needs ``bucket_by_length``).
     ``ckpt_path``: a checkpoint to resume from (Lightning restores weights, optimiser, epoch).
     Returns ``(path of last.ckpt, trainer)``; metrics are in ``trainer.callback_metrics``.
     """
@@ -69,7 +72,7 @@ def fit_model(
     out = Path(out_dir)
     dm = DemoDataModule(data_path, batch_size=batch_size, joint_range=joint_range,
                         augment=augment, bucket_by_length=bucket_by_length,
-                        motion_repeat=motion_repeat)
+                        motion_repeat=motion_repeat, tbptt_steps=tbptt_steps)
     dm.setup("fit")
     module = build_module(model_name, joint_dim=dm.joint_dim, model=model, loss=loss, lr=lr,
                           normalizer=dm.normalizer.to_dict(), image_size=list(dm.image_size),

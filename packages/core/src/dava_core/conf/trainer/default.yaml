@@ -6,6 +6,7 @@ lr_min_ratio: 0.01
 attention_lr_scale: 1.0  # x lr for what decides where the heads look (keys, queries; docs/notebook/recipe-search.md)
 optimizer: adam
 gradient_clip_val: null
+tbptt_steps: 0          # > 0: truncated BPTT, batches cut into windows of this many steps (data/windows.py)
 accelerator: auto
 devices: 1
 precision: 32-true      # bf16-mixed: autocast; auto: bf16 where native (AMX-bf16), else fp32
