@@ -45,9 +45,8 @@ from dava_core.experiments.app_logging import tidy_library_logging
 from dava_core.experiments.pipeline import fit_from_config
 from dava_core.experiments.tune.trial_config import compose
 from dava_core.models.encoder import conv_layout
+from dava_core.models.registry import table_models
 
-MODELS = ("active_layered", "vanilla_fcn", "fcn_attention", "active_single", "passive_layered",
-          "passive_single")
 PATHS = ("before", "no fill", "today", "tbptt")
 
 
@@ -113,7 +112,7 @@ def seconds_to(clock: EpochClock, target: float) -> float | None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--models", nargs="+", default=list(MODELS))
+    ap.add_argument("--models", nargs="+", default=list(table_models()))
     ap.add_argument("--epochs", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS,

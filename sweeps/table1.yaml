@@ -26,5 +26,5 @@ hydra:
     n_jobs: 2
   sweeper:
     params:
-      model: active_layered,vanilla_fcn,fcn_attention,active_single,passive_layered,passive_single,expert,mean_plan
+      model: ${dava_sweep_models:}  # the registered Table I models, then expert,mean_plan
       seed: 0,1,2

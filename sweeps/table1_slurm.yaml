@@ -33,5 +33,5 @@ hydra:
     max_num_timeout: 3     # requeue on time-out; the job resumes its MLflow run and checkpoint
   sweeper:
     params:
-      model: active_layered,vanilla_fcn,fcn_attention,active_single,passive_layered,passive_single,expert,mean_plan
+      model: ${dava_sweep_models:}  # the registered Table I models, then expert,mean_plan
       seed: 0,1,2

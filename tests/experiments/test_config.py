@@ -56,7 +56,7 @@ def test_quick_and_cpu_train_on_the_quick_dataset(tmp_path: Path) -> None:
                                                 "consecutive": 1}
 
 
-@pytest.mark.parametrize("model", dc.MODELS)
+@pytest.mark.parametrize("model", dc.known_models())
 def test_every_model_composes(model: str, tmp_path: Path) -> None:
     cfg = _compose("config", [f"model={model}"], tmp_path)
     assert cfg.model.name == model
@@ -97,7 +97,7 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
 def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
     cfg = _compose(sweep, [f"experiment={preset}"], tmp_path, sweeps=True)
     params = cfg.hydra.sweeper.params
-    assert params.model.split(",") == list(dc.SWEEP_MODELS)
+    assert params.model.split(",") == list(dc.sweep_models())
     assert params.seed.split(",") == ["0", "1", "2"]
     assert cfg.sweep_name == "table1" and cfg.tracking.experiment == f"table1-{preset}"
     launcher = cfg.hydra.launcher._target_
@@ -110,7 +110,7 @@ def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
     dc.validate(cfg, check_dataset=False)
 
 
-@pytest.mark.parametrize("model", [m for m in dc.MODELS if m not in dc.REFERENCES])
+@pytest.mark.parametrize("model", [m for m in dc.known_models() if m not in dc.REFERENCES])
 def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Path) -> None:
     """The yaml keys are the modules' own field names: every key reaches the module."""
     from dava_core.models.registry import build_module

@@ -101,8 +101,8 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
     md = (home / "reports" / EXPERIMENT / "success_rates.md").read_text()
     assert "## Provenance" in md and "smoke" in md
     sweep_dir = Path(str(smoke["sweep_dir"]))
-    assert len([p for p in sweep_dir.iterdir() if p.is_dir()]) == len(dc.SWEEP_MODELS)
-    for model in dc.SWEEP_MODELS:  # each job's own Hydra record and log (a worker runs several)
+    assert len([p for p in sweep_dir.iterdir() if p.is_dir()]) == len(dc.sweep_models())
+    for model in dc.sweep_models():  # each job's own Hydra record and log (a worker runs several)
         (job,) = sweep_dir.glob(f"*_{cells.run_name(model, 0)}")
         assert f"model={model}" in (job / ".hydra" / "overrides.yaml").read_text()
         log = (job / "train_app.log").read_text()
@@ -119,7 +119,7 @@ def test_smoke_pipeline_table_and_runs(smoke: dict[str, object]) -> None:
 
     exp = client.get_experiment_by_name(EXPERIMENT).experiment_id
     runs = {r.info.run_name: r for r in client.search_runs([exp])}
-    assert sorted(runs) == sorted(cells.run_name(m, 0) for m in dc.SWEEP_MODELS)
+    assert sorted(runs) == sorted(cells.run_name(m, 0) for m in dc.sweep_models())
     for name, run in runs.items():
         assert run.info.status == "FINISHED", (name, run.data.tags.get(tr.TAG_ERROR))
         tags, metrics = run.data.tags, run.data.metrics
@@ -179,7 +179,7 @@ def test_attention_roles_of_the_smoke_models(smoke: dict[str, object], tmp_path:
     done = roles("--data", str(home / "data" / "smoke.h5"), "--trials", "1")
     assert done.returncode == 0, done.stderr[-3000:]
     frame = pd.read_csv(home / "reports" / EXPERIMENT / "attention_roles.csv")
-    attention_models = sorted(set(dc.SWEEP_MODELS) - {"vanilla_fcn", *dc.REFERENCES})
+    attention_models = sorted(set(dc.sweep_models()) - {"vanilla_fcn", *dc.REFERENCES})
     assert sorted(frame["model"].unique()) == attention_models
     for (_, source), rows in frame.groupby(["model", "source"]):
         assert list(rows["head"]) == [0, 1, 2, 3], source
@@ -210,7 +210,7 @@ def test_generalisation_of_the_smoke_models(smoke: dict[str, object], tmp_path: 
     done = generalise()
     assert done.returncode == 0, done.stderr[-3000:]
     frame = pd.read_csv(home / "reports" / EXPERIMENT / "generalisation.csv")
-    assert sorted(frame["model"].unique()) == sorted(dc.SWEEP_MODELS)
+    assert sorted(frame["model"].unique()) == sorted(dc.sweep_models())
     assert set(frame["condition"]) == {"tool:rake", "relocation"} and set(frame["n"]) == {1}
     # the relocation row has a reference that can succeed: the expert re-plans the drag
     expert = frame[(frame.model == dc.EXPERT) & (frame.condition == "relocation")]
@@ -219,7 +219,7 @@ def test_generalisation_of_the_smoke_models(smoke: dict[str, object], tmp_path: 
     assert isinstance(client, tr.MlflowClient)
     exp = client.get_experiment_by_name(f"{EXPERIMENT}-generalisation").experiment_id
     runs = client.search_runs([exp])
-    assert len(runs) == 2 * len(dc.SWEEP_MODELS)
+    assert len(runs) == 2 * len(dc.sweep_models())
     sources = {r.info.run_id for r in client.search_runs(
         [client.get_experiment_by_name(EXPERIMENT).experiment_id])}
     for run in runs:
@@ -231,7 +231,7 @@ def test_generalisation_of_the_smoke_models(smoke: dict[str, object], tmp_path: 
     assert all(f"`{c}`" in md for c in commits)  # the report names its runs' commits
     again = generalise()
     assert again.returncode == 0, again.stderr[-3000:]
-    assert len(client.search_runs([exp])) == 2 * len(dc.SWEEP_MODELS)  # reused, not rerun
+    assert len(client.search_runs([exp])) == 2 * len(dc.sweep_models())  # reused, not rerun
     md = (home / "reports" / EXPERIMENT / "generalisation.md").read_text()
     assert all(f"`{c}`" in md for c in commits)  # reused runs keep their commits
 
@@ -251,10 +251,10 @@ def test_rerunning_the_finished_sweep_trains_nothing(smoke: dict[str, object]) -
     assert again.returncode == 0, again.stderr[-3000:]
     sweep_dir = _newest_sweep(home)
     assert sweep_dir != smoke["sweep_dir"]
-    assert _cells(sweep_dir) == {cells.run_name(m, 0): "skip" for m in dc.SWEEP_MODELS}
+    assert _cells(sweep_dir) == {cells.run_name(m, 0): "skip" for m in dc.sweep_models()}
     assert not list(sweep_dir.glob("*/checkpoints"))
     exp = client.get_experiment_by_name(EXPERIMENT).experiment_id
-    assert len(client.search_runs([exp])) == len(dc.SWEEP_MODELS)
+    assert len(client.search_runs([exp])) == len(dc.sweep_models())
 
 
 def _layouts_file(path: Path, valid: bool) -> Path:

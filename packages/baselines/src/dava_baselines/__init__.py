@@ -15,8 +15,9 @@ from dava_baselines.module import FCNAttentionModule, VanillaFCNModule
 from dava_baselines.vanilla_fcn import VanillaFCN, VanillaFCNConfig
 
 MODELS = {"vanilla_fcn": VanillaFCNModule, "fcn_attention": FCNAttentionModule}
-for _name, _cls in MODELS.items():
-    register_model(_name, _cls)
+register_model("vanilla_fcn", VanillaFCNModule, label="Vanilla FCN", has_attention=False,
+               table_position=1)
+register_model("fcn_attention", FCNAttentionModule, label="FCN Attention", table_position=2)
 
 __all__ = ["MODELS", "AttentionLossConfig", "FCNAttention", "FCNAttentionConfig",
            "FCNAttentionModule", "VanillaFCN", "VanillaFCNConfig", "VanillaFCNModule",

@@ -206,10 +206,10 @@ def evaluate_experiment(client: tr.MlflowClient, experiment: str, conditions: li
 def table_frame(results: pd.DataFrame) -> pd.DataFrame:
     """Rows = conditions, columns = models (Table I's order), cells ``k/n [lo, hi]`` (95%
     Wilson interval, percent; seeds pooled)."""
-    from dava_core.experiments.report import COLUMNS
+    from dava_core.experiments.report import columns
 
-    labels = dict(COLUMNS)
-    models = [m for m, _ in COLUMNS if m in set(results["model"])]
+    labels = dict(columns())
+    models = [m for m, _ in columns() if m in set(results["model"])]
     out: dict[str, list[str]] = {}
     conds = list(dict.fromkeys(results["label"]))
     for m in models:

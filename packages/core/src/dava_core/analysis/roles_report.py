@@ -31,9 +31,15 @@ from dava_core.analysis.attention_roles import MOTION_TYPES, assign_roles, demo_
 from dava_core.experiments import tracking as tr
 from dava_core.experiments.report import ReportError, _md_table, load_runs, select_runs
 
-NO_ATTENTION = ("vanilla_fcn", *tr.REFERENCES)  # the references have no heads
 DEMOS = "demonstrations (teacher-forced)"
 CLOSED_LOOP = "closed loop (test layouts)"
+
+
+def has_heads(model: str) -> bool:
+    """A registered model with attention heads (the references and Vanilla FCN have none)."""
+    from dava_core.models.registry import model_info
+
+    return model not in tr.REFERENCES and model_info(model).has_attention
 
 
 def closed_loop_record(policy: object, trials: int, seed: int, out: Path
@@ -76,7 +82,7 @@ def roles_frame(client: tr.MlflowClient, experiment: str, data_path: Path,
         raise ReportError(f"dataset {data_path} does not exist; pass --data with the file the "
                           "runs trained on (or run `make table`, which collects it)")
     used, _ = select_runs(load_runs(client, experiment))
-    used = used[~used["model"].isin(NO_ATTENTION)].reset_index(drop=True)
+    used = used[used["model"].map(has_heads)].reset_index(drop=True)
     if used.empty:
         raise ReportError(f"experiment {experiment!r} has no finished run of a model with "
                           "attention; train one first (make table)")

@@ -29,23 +29,37 @@ CONF_MODULE = "dava_core.conf"
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 SWEEPS_DIR_NAME = "sweeps"
 
-# name -> (query, predictor); None for the two existing models (not of the family).
-MODELS: dict[str, tuple[str | None, str | None]] = {
-    "active_layered": ("active", "layered"),
-    "active_single": ("active", "single"),
-    "passive_layered": ("passive", "layered"),
-    "passive_single": ("passive", "single"),
-    "vanilla_fcn": (None, None),
-    "fcn_attention": (None, None),
-    "expert": (None, None),  # the scripted expert: a cell that only evaluates
-    "mean_plan": (None, None),  # the blind reference: a cell that only evaluates
-}
 
-# Column order of the paper's Table I.
-TABLE_MODELS: tuple[str, ...] = ("active_layered", "vanilla_fcn", "fcn_attention",
-                                 "active_single", "passive_layered", "passive_single")
-# The cells of the Table I sweep: the six models, then the two reference columns.
-SWEEP_MODELS: tuple[str, ...] = (*TABLE_MODELS, *REFERENCES)
+
+def table_models() -> tuple[str, ...]:
+    """The models of Table I in column order: the registry's list
+    (:func:`dava_core.models.registry.table_models`)."""
+    from dava_core.models.registry import table_models as registered
+
+    return registered()
+
+
+def sweep_models() -> tuple[str, ...]:
+    """The cells of the Table I sweep: the table's models, then the two reference columns."""
+    return (*table_models(), *REFERENCES)
+
+
+def known_models() -> tuple[str, ...]:
+    """Every name ``model=`` takes: the registered models and the two references."""
+    from dava_core.models.registry import available_models
+
+    return (*available_models(), *REFERENCES)
+
+
+def family_variant(name: str) -> tuple[str | None, str | None]:
+    """``(query, predictor)`` of a model of the Active/Passive x Layered/Single family;
+    ``(None, None)`` for every other model and the references."""
+    from dava_core.models.model import VARIANTS
+
+    v = VARIANTS.get(name)
+    return (v.query, v.predictor) if v is not None else (None, None)
+
+
 PRESETS: tuple[str, ...] = ("smoke", "quick", "cpu", "paper")
 
 
@@ -259,6 +273,23 @@ def register() -> None:
     ConfigStore.instance().store(name="dava_schema", node=DavaConfig)
     OmegaConf.register_new_resolver("dava_home", lambda: str(repo_root()), replace=True)
     OmegaConf.register_new_resolver("dava_threads_per_job", threads_per_job, replace=True)
+    # the Table I sweep's cells from the registry (sweeps/table1.yaml: ${dava_sweep_models:})
+    OmegaConf.register_new_resolver("dava_sweep_models", lambda: ",".join(sweep_models()),
+                                    replace=True)
+
+
+def register_model_configs() -> None:
+    """A ``model=<name>`` option for every registered model that has no
+    ``conf/model/<name>.yaml``: ``{name: <name>}``, every other key the module's default. So a
+    model registered by a package of its own (``register_model``, or an entry point in group
+    ``dava.models``) trains with ``dava-train model=<name>`` without a file here. Called before
+    composing (the Hydra app, the tuner)."""
+    from dava_core.models.registry import available_models
+
+    store = ConfigStore.instance()
+    for name in available_models():
+        if not (CONF_DIR / "model" / f"{name}.yaml").is_file():
+            store.store(group="model", name=name, node={"name": name})
 
 
 register()
@@ -283,9 +314,10 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     unknown or inconsistent model, a non-positive epoch count or rate, and (``check_dataset``)
     a missing dataset file or an image size that does not match the dataset's."""
     m = cfg.model
-    if m.name not in MODELS:
-        raise ConfigError(f"unknown model {m.name!r}; valid models: {', '.join(MODELS)}")
-    query, predictor = MODELS[m.name]
+    known = known_models()
+    if m.name not in known:
+        raise ConfigError(f"unknown model {m.name!r}; valid models: {', '.join(known)}")
+    query, predictor = family_variant(m.name)
     if (m.query, m.predictor) != (query, predictor):
         raise ConfigError(f"model {m.name!r} needs query={query} predictor={predictor}, got "
                           f"query={m.query} predictor={m.predictor}; use model={m.name} "
@@ -392,7 +424,7 @@ def config_classes(name: str) -> tuple[type, type] | None:
     ``loss=`` dicts; None for the reference cells (no keys)."""
     if name in REFERENCES:
         return None
-    if MODELS.get(name, (None, None))[0] is not None:  # the attention family: one module
+    if family_variant(name)[0] is not None:  # the attention family: one module
         import importlib
 
         out = []

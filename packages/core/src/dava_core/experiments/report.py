@@ -29,16 +29,15 @@ from mlflow.tracking import MlflowClient
 
 from dava_core.experiments import tracking as tr
 
-COLUMNS: tuple[tuple[str, str], ...] = (
-    ("active_layered", "Active+Layered"),
-    ("vanilla_fcn", "Vanilla FCN"),
-    ("fcn_attention", "FCN Attention"),
-    ("active_single", "Active+Single"),
-    ("passive_layered", "Passive+Layered"),
-    ("passive_single", "Passive+Single"),
-    (tr.EXPERT, "Expert"),
-    (tr.MEAN_PLAN, "Blind (mean plan)"),
-)
+
+def columns() -> tuple[tuple[str, str], ...]:
+    """``(model, label)`` of the table's columns: the registered Table I models in their order
+    (dava_core.models.registry), then the two references."""
+    from dava_core.models.registry import model_info, table_models
+
+    return (*((m, model_info(m).label) for m in table_models()),
+            *tr.REFERENCE_LABELS.items())
+
 REFERENCES = tr.REFERENCES  # evaluated, never trained
 PROPOSED = "active_layered"  # the paper's model: every other is compared with it
 ALPHA = 0.05  # the comparisons' significance level (one-sided)
@@ -170,7 +169,7 @@ def select_runs(runs: pd.DataFrame, layout_set: str = "test"
                 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Split runs into those the table uses and the excluded ones (with a ``reason``): only
     runs evaluated on ``layout_set`` are used."""
-    known = {m for m, _ in COLUMNS}
+    known = {m for m, _ in columns()}
     reasons: dict[str, str] = {}
     sets = runs["layout_set"] if "layout_set" in runs else pd.Series("test", index=runs.index)
     for (_, r), evaluated_on in zip(runs.iterrows(), sets, strict=True):
@@ -191,7 +190,7 @@ def select_runs(runs: pd.DataFrame, layout_set: str = "test"
         reasons[r["run_id"]] = "superseded by a newer FINISHED run of the same model and seed"
     excluded = runs[runs["run_id"].isin(reasons)].copy()
     excluded["reason"] = excluded["run_id"].map(reasons)
-    order = {m: i for i, (m, _) in enumerate(COLUMNS)}
+    order = {m: i for i, (m, _) in enumerate(columns())}
     used = newest.drop(columns="seed_key").assign(_o=newest["model"].map(order))
     used = used.sort_values(["_o", "seed"]).drop(columns="_o").reset_index(drop=True)
     return used, excluded.sort_values("start_time").reset_index(drop=True)
@@ -203,7 +202,7 @@ def build_cells(used: pd.DataFrame) -> dict[str, dict[str, Cell | None]]:
     for motion, _ in ROWS:
         kc, nc = tr.success_metric(motion, "count"), tr.success_metric(motion, "trials")
         table[motion] = {}
-        for model, _ in COLUMNS:
+        for model, _ in columns():
             sub = used[used["model"] == model]
             if kc in sub and nc in sub:
                 sub = sub[sub[kc].notna() & sub[nc].notna()]
@@ -282,7 +281,7 @@ def comparison_frame(cells: dict[str, dict[str, Cell | None]]) -> pd.DataFrame:
     for motion, _ in ROWS:
         blind = reference_counts(cells[motion].get(tr.MEAN_PLAN))
         al = cells[motion].get(PROPOSED)
-        for model, _ in COLUMNS:
+        for model, _ in columns():
             c = cells[motion][model]
             if model in REFERENCES or c is None:
                 continue
@@ -309,7 +308,7 @@ def comparison_frame(cells: dict[str, dict[str, Cell | None]]) -> pd.DataFrame:
 def verdict_frame(comparisons: pd.DataFrame) -> pd.DataFrame:
     """Table I's layout of the verdicts: per cell ``above blind (p 0.003); below A+L (...)``."""
     data: dict[str, list[str]] = {}
-    for model, label in COLUMNS:
+    for model, label in columns():
         if model in REFERENCES:
             continue
         col = []
@@ -340,7 +339,7 @@ def table_frame(cells: dict[str, dict[str, Cell | None]], sep: str) -> pd.DataFr
     """Table I layout: motions as rows, models as columns, cell parts joined by ``sep``."""
     data = {
         label: [sep.join(c.parts()) if (c := cells[m][model]) else EMPTY for m, _ in ROWS]
-        for model, label in COLUMNS
+        for model, label in columns()
     }
     return pd.DataFrame(data, index=pd.Index([label for _, label in ROWS], name="Motion Type"))
 
@@ -348,7 +347,7 @@ def table_frame(cells: dict[str, dict[str, Cell | None]], sep: str) -> pd.DataFr
 def paper_frame(cells: dict[str, dict[str, Cell | None]]) -> pd.DataFrame:
     """The paper's k/30 beside our mean k/n for each of the six models."""
     data = {}
-    for model, label in COLUMNS:
+    for model, label in columns():
         if model == tr.EXPERT:
             continue
         col = []
@@ -456,10 +455,10 @@ def plot_learning_curves(client: MlflowClient, used: pd.DataFrame, path: Path,
     motions = [m for m, _ in ROWS]
     fig, axes = plt.subplots(1, 3 + len(motions), figsize=(12.2 + 3.6 * len(motions), 4.2))
     probe_ax, precision_ax, axes = axes[1], axes[2], [axes[0], *axes[3:]]
-    labels = dict(COLUMNS)
+    labels = dict(columns())
     drawn, curves, probed, precise = False, False, False, False
     values: list[float] = []
-    for i, model in enumerate(m for m, _ in COLUMNS if m not in REFERENCES):
+    for i, model in enumerate(m for m, _ in columns() if m not in REFERENCES):
         first = True
         for r in used[used["model"] == model].itertuples():
             hist = _history(client, r.run_id, metric)
@@ -529,7 +528,7 @@ def failure_frame(used: pd.DataFrame) -> pd.DataFrame:
     from dava_core.evaluation.results import FAILURE_PREFIX
 
     data = {}
-    for model, label in COLUMNS:
+    for model, label in columns():
         sub = used[used["model"] == model]
         col = []
         for motion, _ in ROWS:
@@ -693,7 +692,7 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
     folder = Path(out) / f"{tr._slug(experiment)}-levers"
     folder.mkdir(parents=True, exist_ok=True)
     frame.to_csv(folder / "levers.csv", index=False)
-    labels = dict(COLUMNS)
+    labels = dict(columns())
     table = pd.DataFrame({
         "lever": frame["lever"], "model": frame["model"].map(lambda m: labels.get(m, m)),
         "motion": frame["motion"], "seeds": frame["seeds"], "per seed": frame["per_seed"],

@@ -48,6 +48,7 @@ MEAN_PLAN = "mean_plan"  # the blind reference cell (dava_core.evaluation.mean_p
 # from the simulator state; the mean plan replays each motion's mean training command sequence
 # open loop: a model counts as seeing only where it beats it.
 REFERENCES: tuple[str, ...] = (EXPERT, MEAN_PLAN)
+REFERENCE_LABELS: dict[str, str] = {EXPERT: "Expert", MEAN_PLAN: "Blind (mean plan)"}
 
 
 def success_metric(motion: str, kind: Literal["count", "trials", "rate"]) -> str:

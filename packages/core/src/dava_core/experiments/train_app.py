@@ -201,6 +201,10 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
     return metrics
 
 
+# model=<name> for registered models without a conf/model file (packages of their own)
+dc.register_model_configs()
+
+
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> dict[str, float] | None:
     return run(cfg)

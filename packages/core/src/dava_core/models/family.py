@@ -53,5 +53,9 @@ def _variant_builder(variant: str) -> Any:
 
 
 BUILDERS = {name: _variant_builder(name) for name in VARIANTS}
+# (column label, column of the paper's Table I)
+_TABLE = {"active_layered": ("Active+Layered", 0), "active_single": ("Active+Single", 3),
+          "passive_layered": ("Passive+Layered", 4), "passive_single": ("Passive+Single", 5)}
 for _name, _builder in BUILDERS.items():
-    register_model(_name, _builder)
+    _label, _column = _TABLE[_name]
+    register_model(_name, _builder, label=_label, table_position=_column)

@@ -1,4 +1,8 @@
-"""Model registry: name -> builder of a :class:`SequenceLightningModule`.
+"""Model registry: name -> builder of a :class:`SequenceLightningModule`, and what the reports
+need to know of it (:class:`ModelInfo`: its column label, whether it has attention heads, its
+place in the paper's Table I). This is the one list of models: the table's columns
+(``dava_core.experiments.report.columns``), the sweep's cells (``experiments.config``) and the
+attention-roles report's models all come from it.
 
 ``build_module(name, **cfg)`` calls ``builder(model_name=name, **cfg)`` with the base's
 constructor arguments (``joint_dim``, ``model``, ``loss``, ``lr``, ``normalizer``,
@@ -13,6 +17,7 @@ import importlib
 import importlib.metadata
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -20,23 +25,66 @@ if TYPE_CHECKING:
 
 Builder = Callable[..., "SequenceLightningModule"]
 
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """What the reports know of a registered model."""
+
+    name: str
+    label: str  # the report's column header ("Active+Layered")
+    has_attention: bool = True  # heads whose roles ``dava-report --roles`` reads
+    table_position: int | None = None  # column of Table I (0 = first); None: not in the table
+
+
 _REGISTRY: dict[str, Builder] = {}
+_INFO: dict[str, ModelInfo] = {}
 _PLUGIN_ERRORS: dict[str, str] = {}
 _PLUGINS_LOADED = False
 _PLUGIN_MODULES = ("dava_core.models.family", "dava_baselines")
 ENTRY_POINT_GROUP = "dava.models"
 
 
-def register_model(name: str, builder: Builder, *, overwrite: bool = False) -> Builder:
-    """Register ``builder`` under ``name``; re-registering the same builder is a no-op."""
+def register_model(name: str, builder: Builder, *, label: str | None = None,
+                   has_attention: bool = True, table_position: int | None = None,
+                   overwrite: bool = False) -> Builder:
+    """Register ``builder`` under ``name``; re-registering the same builder is a no-op.
+
+    ``label``: the report's column header (default: ``name``); ``has_attention``: the model
+    has heads whose roles the attention-roles report reads; ``table_position``: its column in
+    Table I (ties ordered by name; None: trained and evaluated on request, not in the table)."""
     if not name or not isinstance(name, str):
         raise ValueError(f"model name must be a non-empty string, got {name!r}")
+    if table_position is not None and (isinstance(table_position, bool)
+                                       or not isinstance(table_position, int)):
+        raise ValueError(f"table_position of model {name!r} must be an int or None, got "
+                         f"{table_position!r}")
     old = _REGISTRY.get(name)
     if old is not None and old is not builder and not overwrite:
         raise ValueError(f"model {name!r} is already registered ({old!r}); "
                          "pass overwrite=True to replace it")
     _REGISTRY[name] = builder
+    _INFO[name] = ModelInfo(name, label or name, bool(has_attention), table_position)
     return builder
+
+
+def unregister_model(name: str) -> None:
+    """Remove ``name`` (a test's or a notebook's temporary model); unknown names are ignored."""
+    _REGISTRY.pop(name, None)
+    _INFO.pop(name, None)
+
+
+def model_info(name: str) -> ModelInfo:
+    """The registered :class:`ModelInfo` of ``name`` (``ValueError`` if unknown)."""
+    get_builder(name)
+    return _INFO[name]
+
+
+def table_models() -> tuple[str, ...]:
+    """The models of Table I, in column order."""
+    _load_plugins()
+    placed = [i for i in _INFO.values() if i.table_position is not None]
+    return tuple(i.name for i in sorted(placed, key=lambda i: (i.table_position, i.name)))
 
 
 def _load_plugins() -> None:

@@ -41,6 +41,7 @@ def compose(overrides: Sequence[str], output_dir: Path) -> Any:
 
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
+    dc.register_model_configs()
     try:
         with initialize_config_module(dc.CONF_MODULE, version_base="1.3"):
             cfg = hydra_compose("config", list(overrides), return_hydra_config=True)
