@@ -98,7 +98,7 @@ analysis: install
 	@home="$${DAVA_HOME:-$(CURDIR)}"; \
 	$(BIN)/dava-generalise --experiment $(TABLE_EXPERIMENT) --trials 10 --quiet || exit $$?; \
 	$(BIN)/dava-roles --experiment $(TABLE_EXPERIMENT) --data $(TABLE_DATA) --trials 10 || exit $$?; \
-	run=$$($(BIN)/python -c "from dava_core.analysis.lstm_pca import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
+	run=$$($(BIN)/python -c "from dava_core.experiments.pca_cli import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
 	$(BIN)/dava-pca --run-id $$run --out "$$home/reports/$(TABLE_EXPERIMENT)/lstm_pca.png"
 
 # The default presets' dataset (quick, cpu); `dava-collect --out data/tooluse.h5` is the paper's

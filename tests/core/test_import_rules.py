@@ -18,9 +18,9 @@ SUBPACKAGES = ("data", "models", "training", "evaluation", "analysis", "experime
 ALLOWED: dict[str, set[str]] = {
     "data": {"data"},
     "models": {"models", "data"},
-    "evaluation": {"evaluation", "models", "data", "experiments.tracking"},
-    "training": {"training", "models", "data", "evaluation", "analysis"},
-    "analysis": {"analysis", "models", "data", "evaluation", "experiments"},
+    "evaluation": {"evaluation", "models", "data"},
+    "training": {"training", "models", "data", "evaluation"},
+    "analysis": {"analysis", "models", "data", "evaluation", "training"},
     "experiments": set(SUBPACKAGES) | {"conf"},
 }
 

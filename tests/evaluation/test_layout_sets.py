@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dava_core.evaluation.evaluate_cli import main as eval_main
 from dava_core.evaluation.layout_sets import (
     LAYOUT_SETS,
     layout_set,
@@ -16,6 +15,7 @@ from dava_core.evaluation.layout_sets import (
     selection_layouts,
 )
 from dava_core.evaluation.success_curve import SuccessCurveCallback
+from dava_core.experiments.evaluate_cli import main as eval_main
 from dava_sim.collect import CollectConfig, collect
 from dava_sim.dataset import read_dataset
 from dava_sim.layouts import MIN_TEST_DISTANCE, MOTIONS, Layout, training_layouts

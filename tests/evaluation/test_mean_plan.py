@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dava_core.evaluation.evaluate_cli import main
 from dava_core.evaluation.mean_plan import MeanPlanPolicy, mean_plans
 from dava_core.evaluation.rollout import evaluate
+from dava_core.experiments.evaluate_cli import main
 from dava_sim.collect import CollectConfig, collect
 from dava_sim.dataset import read_dataset
 from dava_sim.layouts import Layout

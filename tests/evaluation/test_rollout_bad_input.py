@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from dava_core.evaluation.evaluate_cli import main
 from dava_core.evaluation.rollout import evaluate, protocol_layouts, run_protocol
+from dava_core.experiments.evaluate_cli import main
 from dava_sim.layouts import Layout, LayoutError, save_layouts
 
 
@@ -93,7 +93,7 @@ def test_layout_spec_errors(tmp_path, capsys) -> None:
 
 
 def test_a_layout_file_that_records_its_motion_is_checked_against_it(tmp_path, capsys) -> None:
-    from dava_core.evaluation.evaluate_cli import parse_layout_specs
+    from dava_core.experiments.evaluate_cli import parse_layout_specs
 
     picks = tmp_path / "picks.yaml"
     save_layouts(picks, [Layout(0.45, 0.0)], motion="picking")

@@ -69,7 +69,7 @@ def test_evaluator_reproduces_the_sims_expert_episode(motion: str) -> None:
 
 
 def test_cli_evaluates_a_layout_file_by_path(tmp_path) -> None:
-    from dava_core.evaluation.evaluate_cli import main
+    from dava_core.experiments.evaluate_cli import main
     from dava_sim.layouts import save_layouts
 
     held_out = tmp_path / "held_out.json"
@@ -88,8 +88,8 @@ def test_replanning_expert_drags_again_after_a_relocation() -> None:
     right after the drag): the Table I expert plans one drag and fails every trial; the
     re-planning expert takes the tool again and drags again, and succeeds. On the plain drag it
     is the Table I expert step for step (nothing to re-plan)."""
-    from dava_core.analysis.generalisation import CONDITIONS, DEFAULT_SEED, condition_layouts
     from dava_core.evaluation.rollout import default_horizon
+    from dava_core.experiments.generalisation import CONDITIONS, DEFAULT_SEED, condition_layouts
 
     layouts = condition_layouts(CONDITIONS["relocation"], 6, DEFAULT_SEED)
     horizon = default_horizon("consecutive")

@@ -8,7 +8,7 @@ import imageio.v2 as iio
 import numpy as np
 import pandas as pd
 import pytest
-from dava_core.evaluation.evaluate_cli import main
+from dava_core.experiments.evaluate_cli import main
 
 HORIZON = 6
 

@@ -50,7 +50,7 @@ def test_dava_eval_writes_a_video_without_mujoco_gl_set(tmp_path) -> None:
     env.pop("DISPLAY", None)
     out = tmp_path / "eval"
     proc = subprocess.run(
-        [sys.executable, "-m", "dava_core.evaluation.evaluate_cli", "--expert",
+        [sys.executable, "-m", "dava_core.experiments.evaluate_cli", "--expert",
          "--motions", "picking",
          "--trials", "1", "--batch-size", "1", "--videos", "1", "--horizon", "8",
          "--out", str(out), "--quiet"], env=env, capture_output=True, text=True, timeout=300)

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from dava_core.analysis.roles_report import has_heads
 from dava_core.experiments import config as dc
 from dava_core.experiments import report
+from dava_core.experiments.roles_report import has_heads
 from dava_core.models import registry
 from dava_sim.dataset import Episode, write_dataset
 
@@ -128,7 +128,7 @@ def test_the_six_models_and_their_order_come_from_the_registry() -> None:
 
 def test_a_registered_model_trains_and_runs_the_closed_loop(toy_model: str, tmp_path: Path,
                                                             capsys) -> None:
-    from dava_core.evaluation.evaluate_cli import main as evaluate
+    from dava_core.experiments.evaluate_cli import main as evaluate
     from dava_core.experiments.pipeline import fit_from_config
     from dava_core.experiments.tune.trial_config import compose
 

@@ -5,8 +5,8 @@ evaluation protocol, ``results`` holds what they return; ``rollout_outcome`` jud
 names its failure; ``rollout_video`` draws the attention on the frames; ``attention_record``
 keeps per-step head coordinates next to the targets' projections; ``success_curve`` is the
 training-time closed-loop callback; ``label_oracle`` replays a dataset's labels;
-``expert_policy`` the scripted expert as a policy; ``evaluate_cli`` is ``dava-eval``.
+``expert_policy`` the scripted expert as a policy (``dava-eval`` is
+:mod:`dava_core.experiments.evaluate_cli`).
 
-May import: ``data``, ``models``, :mod:`dava_sim`, and ``experiments.tracking`` lazily, for
-``dava-eval --run-id``. Never ``training``.
+May import: ``data``, ``models``, :mod:`dava_sim`. Never ``training`` or ``experiments``.
 """

@@ -118,7 +118,7 @@ def evaluate_from_config(cfg: Any, policy: Any, image_size: tuple[int, int], out
     motions = list(e.motions)
     layouts = None
     if e.layouts is not None:
-        from dava_core.evaluation.evaluate_cli import parse_layout_specs
+        from dava_core.experiments.evaluate_cli import parse_layout_specs
 
         layouts, motions = parse_layout_specs([str(e.layouts)], motions)
     elif str(e.layout_set) != "test":

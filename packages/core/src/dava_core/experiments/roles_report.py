@@ -75,8 +75,8 @@ def roles_frame(client: tr.MlflowClient, experiment: str, data_path: Path,
 
     import dava_core.models.family  # noqa: F401  (registers the variants)
     from dava_core.analysis.attention_targets import NoAttentionError, teacher_forced_attention
-    from dava_core.evaluation.evaluate_cli import download_checkpoint
     from dava_core.evaluation.policy import ModelPolicy, load_module
+    from dava_core.experiments.evaluate_cli import download_checkpoint
 
     if not data_path.is_file():
         raise ReportError(f"dataset {data_path} does not exist; pass --data with the file the "

@@ -119,9 +119,9 @@ def policy_kind(model: str) -> str:
 
 
 def _policy(run: pd.Series, tmp: Path, tracking_uri: str) -> object:
-    from dava_core.evaluation.evaluate_cli import download_checkpoint
     from dava_core.evaluation.expert_policy import ExpertPolicy
     from dava_core.evaluation.policy import load_policy
+    from dava_core.experiments.evaluate_cli import download_checkpoint
 
     if run["model"] == tr.EXPERT:
         return ExpertPolicy(replan=True)
@@ -236,7 +236,7 @@ def write_tables(results: pd.DataFrame, experiment: str, out: Path, trials: int,
     lines = [f"# Generalisation — experiment `{experiment}`", "",
              f"Dragging success, k/n closed-loop trials [95% Wilson interval], {trials} seeded "
              f"layouts per condition (seed {seed}, the same for every model). Written by "
-             "`dava-generalise` (`dava_core.analysis.generalisation`, whose docstring defines "
+             "`dava-generalise` (`dava_core.experiments.generalisation`, whose docstring defines "
              "the conditions); every cell is an MLflow run in "
              f"`{experiment}-generalisation` tagged with its source run.", "",
              _md_table(table_frame(results)), "",

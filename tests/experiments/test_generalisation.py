@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pandas as pd
 import pytest
-from dava_core.analysis.generalisation import (
+from dava_core.experiments.generalisation import (
     CONDITIONS,
     RELOCATE_STEP,
     condition_layouts,
