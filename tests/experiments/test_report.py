@@ -212,6 +212,9 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None
                                cfg={"lever": lever}, extra_tags=tags)
         tr.log_metrics(client, cell.run_id, tr.success_metrics(
             {m: (k, 30) for m, k in zip(tr.MOTIONS, ks, strict=True)}))
+        tr.log_metrics(client, cell.run_id, {
+            "failure/picking/never_grasped": 30 - ks[0] - 2, "failure/picking/not_lifted": 2,
+            tr.VAL_LOSS_JOINT: 1e-3 * (seed + 1), "time/fit_s": 600.0 * (seed + 1)})
         cells.finish_run(client, cell.run_id)
     out = tmp_path / "reports"
     assert report.main(["--experiment", "lev", "--levers", "--out", str(out),
@@ -223,10 +226,16 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None
     assert row["vs_baseline"] == "above baseline" and row["p_above_baseline"] < 1e-6
     drag = frame[(frame.lever == "chunking") & (frame.motion == "dragging")].iloc[0]
     assert drag["vs_baseline"] == "≈ baseline"  # 42/60 against 38/60
+    # what the failed trials failed at, pooled over the seeds, most frequent first
+    assert row["failures"] == "never_grasped 4, not_lifted 4"
+    assert frame[(frame.lever == "baseline") & (frame.motion == "picking")].iloc[0][
+        "failures"] == "never_grasped 44, not_lifted 4"
     assert frame[frame.lever == "baseline"]["vs_baseline"].isna().all()
     md = (out / "lev-levers" / "levers.md").read_text()
     assert "| chunking | Active+Layered | picking | 0 1 | 25/30 27/30 | 52/60 | above" in md
     assert row["run_ids"] in md and len(row["run_ids"].split()) == 2  # the runs it names
+    # the training of each lever, per seed: last validation joint loss, fit minutes
+    assert "| chunking | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 |" in md
     # and the commits of those runs only (the untagged run's is not among them)
     assert md.count("- Commit(s):") == 1 and set(frame["commits"]) == {row["commits"]}
     # on the test layouts there are no lever runs: one clear error

@@ -663,13 +663,14 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
             pooled[(str(lever), str(model), motion)] = (
                 sum(ks), sum(ns), [f"{k}/{n}" for k, n in zip(ks, ns, strict=True)],
                 [str(int(x)) for x in has["seed"]], list(has["run_id"]),
-                sorted({str(c) for c in has["commit"] if str(c)}))
+                sorted({str(c) for c in has["commit"] if str(c)}), _failures(has, motion))
     rows = []
-    for (lever, model, motion), (k, n, per_seed, seeds, ids, commits) in sorted(pooled.items()):
+    for (lever, model, motion), (k, n, per_seed, seeds, ids, commits, fails) in sorted(
+            pooled.items()):
         row: dict[str, object] = dict(lever=lever, model=model, motion=motion,
                                       seeds=" ".join(seeds), per_seed=" ".join(per_seed),
-                                      count=k, trials=n, rate=k / n, run_ids=" ".join(ids),
-                                      commits=" ".join(commits))
+                                      count=k, trials=n, rate=k / n, failures=fails,
+                                      run_ids=" ".join(ids), commits=" ".join(commits))
         base = pooled.get((baseline, model, motion))
         if base is not None and lever != baseline:
             kb, nb = base[0], base[1]
@@ -682,10 +683,37 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
     return pd.DataFrame(rows)
 
 
+def _failures(runs: pd.DataFrame, motion: str) -> str:
+    """The failure reasons of ``motion`` pooled over ``runs`` (the ``failure/<motion>/<reason>``
+    counts the evaluation logs), most frequent first: ``"tool_never_grasped 29, ..."``."""
+    prefix = f"failure/{motion}/"
+    counts = {c[len(prefix):]: int(runs[c].fillna(0).sum()) for c in runs.columns
+              if str(c).startswith(prefix)}
+    ranked = sorted(((v, k) for k, v in counts.items() if v > 0), key=lambda x: (-x[0], x[1]))
+    return ", ".join(f"{k} {v}" for v, k in ranked)
+
+
+def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame) -> pd.DataFrame:
+    """Per (lever, model) of the lever table: each seed's last validation joint loss and fit
+    minutes (``-`` for a run that did not train: a reference, or a re-evaluation)."""
+    ids = {i for cell in frame["run_ids"] for i in str(cell).split()}
+    used = runs[runs["run_id"].isin(ids)].sort_values("seed")
+    rows = []
+    for (lever, model), sub in used.groupby(["lever", "model"], sort=True):
+        loss = sub.get(tr.VAL_LOSS_JOINT, pd.Series(dtype=float))
+        fit = sub.get("time/fit_s", pd.Series(dtype=float))
+        rows.append(dict(lever=lever, model=model, seeds=" ".join(
+            str(int(s)) for s in sub["seed"].dropna()),
+            val_loss_joint=" ".join("-" if pd.isna(v) else f"{v:.2e}" for v in loss),
+            fit_min=" ".join("-" if pd.isna(v) else f"{v / 60:.0f}" for v in fit)))
+    return pd.DataFrame(rows)
+
+
 def write_lever_table(client: MlflowClient, experiment: str, out: Path,
                       layout_set: str = "selection", baseline: str = "baseline") -> Path:
     """``<out>/<experiment>-levers/levers.{md,csv}`` from the experiment's lever runs."""
-    frame = lever_frame(load_runs(client, experiment), layout_set, baseline)
+    runs = load_runs(client, experiment)
+    frame = lever_frame(runs, layout_set, baseline)
     if frame.empty:
         raise ReportError(f"experiment {experiment!r} has no FINISHED run tagged with a lever "
                           f"(tracking.lever=...) on the {layout_set} layouts")
@@ -701,7 +729,12 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
             (f"{r.vs_baseline} ({r.diff_vs_baseline:+.0%}, [{r.diff_low:+.0%}, "
              f"{r.diff_high:+.0%}])") if isinstance(getattr(r, "vs_baseline", None), str)
             else EMPTY for r in frame.itertuples()],
+        "failures (pooled)": frame["failures"].replace("", EMPTY),
     }).set_index("lever")
+    training = lever_training_frame(runs, frame)
+    training["model"] = training["model"].map(lambda m: labels.get(m, m))
+    training = training.rename(columns={
+        "val_loss_joint": "last val joint loss, per seed", "fit_min": "fit minutes, per seed"})
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     commits = sorted({c for cs in frame["commits"] for c in str(cs).split()})  # runs used
 
@@ -711,7 +744,10 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           "lever of the same model: the difference of the pooled rates with its 95% Newcombe "
           f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise. A lever "
           "is taken only when it holds over three seeds.", "",
-          _md_table(table), "", f"- Commit(s): {', '.join(commits) or '(none recorded)'}",
+          _md_table(table), "",
+          "Training, per seed (blank for references and re-evaluations without training):", "",
+          _md_table(training.set_index("lever")), "",
+          f"- Commit(s): {', '.join(commits) or '(none recorded)'}",
           "- Runs (per seed, in the seeds' order):",
           *[f"  - {r.lever}, {labels.get(r.model, r.model)}: {r.run_ids}"
             for r in frame.drop_duplicates(["lever", "model"]).itertuples()], ""]
