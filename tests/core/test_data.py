@@ -251,6 +251,22 @@ def test_tail_hold_continues_each_sequence_at_its_final_rest(make_dataset) -> No
         AugmentConfig(tail_hold_steps=2.5)
 
 
+def test_tail_hold_skips_the_motions_it_is_told_to(make_dataset) -> None:
+    """tail_hold_skip=[dragging]: dragging sequences keep their length (the extra steps are
+    padding, out of the mask); the others get the held steps in the loss."""
+    path = make_dataset(lengths=(10, 10, 10), motions=("picking", "dragging", "consecutive"))
+    dm = DemoDataModule(path, batch_size=3, shuffle=False, bucket_by_length=False)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["motion"].tolist() == [0, 1, 2]  # dava_sim.layouts.MOTIONS order
+    out = augment_batch(batch, AugmentConfig(tail_hold_steps=4, tail_hold_skip=("dragging",)))
+    assert out["length"].tolist() == [14, 10, 14]
+    assert out["mask"].sum(1).tolist() == [14, 10, 14] and out["image"].shape[1] == 14
+    assert not out["neutral"][1, 10:].any()
+    with pytest.raises(ValueError, match="augment.tail_hold_skip: unknown motion"):
+        AugmentConfig(tail_hold_steps=4, tail_hold_skip=("draging",))
+
+
 def test_wrong_schema_version_is_a_clear_error(make_dataset) -> None:
     path = make_dataset()
     with h5py.File(path, "r+") as f:

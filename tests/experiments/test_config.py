@@ -278,3 +278,11 @@ def test_tbptt_steps_are_checked_at_start_up(overrides: list[str], message: str,
     with pytest.raises(dc.ConfigError, match=message):
         dc.validate(cfg, check_dataset=False)
     dc.validate(_compose("config", ["trainer.tbptt_steps=40"], tmp_path), check_dataset=False)
+
+
+def test_tail_hold_skip_names_motions(tmp_path: Path) -> None:
+    cfg = _compose("config", ["data.augment.tail_hold_skip=[draging]"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="data.augment.tail_hold_skip: unknown motion"):
+        dc.validate(cfg, check_dataset=False)
+    dc.validate(_compose("config", ["data.augment.tail_hold_skip=[dragging]"], tmp_path),
+                check_dataset=False)

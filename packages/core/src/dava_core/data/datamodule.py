@@ -28,6 +28,7 @@ import lightning as L
 import numpy as np
 import torch
 from dava_sim.dataset import Dataset, DatasetError, Episode, read_dataset
+from dava_sim.layouts import MOTIONS
 from torch import Tensor
 from torch.utils.data import DataLoader, Sampler
 from torch.utils.data import Dataset as TorchDataset
@@ -71,6 +72,11 @@ class AugmentConfig:
     bottle), and the closed loop runs on past it (the evaluation horizon is 1.2x the
     demonstration), where a model that never saw the rest continue may do anything (measured:
     Active+Layered lifts the bottle in consecutive, then opens the gripper at steps 133-136).
+    tail_hold_skip: motions whose sequences get no tail hold (their extra steps are padding,
+    out of the loss). A dragging demonstration ends in the very state (neutral, the bottle
+    dragged close) from which a consecutive one goes on to pick, and the two start alike: a
+    rest held after the drag teaches the opposite of the pick at the same state, and a model
+    that averages the two reaches short.
     """
 
     brightness: float = 0.0
@@ -83,6 +89,7 @@ class AugmentConfig:
     image_hold_steps: int = 0
     image_hold_at: str = "start"
     tail_hold_steps: int = 0
+    tail_hold_skip: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         # The one check of these amounts: the Hydra config's validation calls it too (naming
@@ -103,13 +110,21 @@ class AugmentConfig:
             if float(value) != int(value):
                 raise ValueError(f"augment.{key} counts steps (an integer), got {value!r}")
             object.__setattr__(self, key, int(value))  # frozen
+        skip = tuple(str(m) for m in (self.tail_hold_skip or ()))
+        unknown = sorted(set(skip) - set(MOTIONS))
+        if unknown:
+            raise ValueError(f"augment.tail_hold_skip: unknown motion(s) {unknown}; valid "
+                             f"motions: {', '.join(MOTIONS)}")
+        object.__setattr__(self, "tail_hold_skip", skip)
         if self.image_hold > 0 and self.image_hold_steps < 1:
             raise ValueError(f"augment.image_hold={self.image_hold!r} needs "
                              "image_hold_steps >= 1 (how many first steps to hold)")
 
     def _amounts(self) -> dict[str, float]:
-        """The numeric fields (every one but the ``image_hold_at`` choice)."""
-        return {k: v for k, v in asdict(self).items() if k != "image_hold_at"}
+        """The numeric fields (every one but the ``image_hold_at`` and ``tail_hold_skip``
+        choices)."""
+        return {k: v for k, v in asdict(self).items()
+                if k not in ("image_hold_at", "tail_hold_skip")}
 
     @property
     def enabled(self) -> bool:
@@ -132,6 +147,7 @@ class EpisodeDataset(TorchDataset):
                     "joint": normalizer.normalize_joint(torch.as_tensor(ep.joint)),
                     "target": normalizer.normalize_joint(torch.as_tensor(ep.action)),
                     "neutral": neutral,
+                    "motion": torch.tensor(MOTIONS.index(ep.motion)),  # index in MOTIONS
                 })
 
     def __len__(self) -> int:
@@ -165,7 +181,8 @@ class Collate:
         neutral = torch.stack([_pad_to(it["neutral"], t) for it in items])
         mask = torch.arange(t)[None, :] < lengths[:, None]
         batch = {"image": image, "joint": joint, "joint_in": joint, "target": target,
-                 "mask": mask, "neutral": neutral & mask, "length": lengths}
+                 "mask": mask, "neutral": neutral & mask, "length": lengths,
+                 "motion": torch.stack([it["motion"] for it in items])}
         if self.augment is not None:
             return augment_batch(batch, self.augment)
         return dict(batch, image=_to_unit(image))
@@ -184,7 +201,9 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     batch is not modified."""
     given = batch["image"]
     if cfg.tail_hold_steps > 0:
-        batch = extend_at_rest(batch, cfg.tail_hold_steps)
+        skip = torch.tensor([MOTIONS.index(m) for m in cfg.tail_hold_skip], dtype=torch.int64)
+        batch = extend_at_rest(batch, cfg.tail_hold_steps,
+                               held=~torch.isin(batch["motion"], skip))
     image = batch["image"]
     b = image.shape[0]
     shape = (b, 1, 1, 1, 1)
@@ -223,10 +242,12 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
 TIME_KEYS = ("image", "joint", "joint_in", "target", "neutral")
 
 
-def extend_at_rest(batch: dict[str, Tensor], steps: int) -> dict[str, Tensor]:
+def extend_at_rest(batch: dict[str, Tensor], steps: int, held: Tensor | None = None
+                   ) -> dict[str, Tensor]:
     """Every sequence of ``batch`` (time-major keys (B, T, ...), ``mask`` (B, T), ``length``
     (B,)) continued for ``steps`` more steps by repeating its last valid frame; T grows by
-    ``steps``, and the mask and lengths with it."""
+    ``steps``, and the mask and lengths with it. ``held`` (B,) bool: only those sequences
+    count their extra steps (the others' are padding, masked out; default all)."""
     length = batch["length"]
     t = batch["mask"].shape[1] + steps
     src = torch.minimum(torch.arange(t)[None, :], (length - 1)[:, None])  # (B, T')
@@ -235,7 +256,7 @@ def extend_at_rest(batch: dict[str, Tensor], steps: int) -> dict[str, Tensor]:
         x = batch[key]
         index = src.reshape(*src.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
         out[key] = torch.gather(x, 1, index)
-    out["length"] = length + steps
+    out["length"] = length + (steps if held is None else steps * held.to(length.dtype))
     out["mask"] = torch.arange(t)[None, :] < out["length"][:, None]
     out["neutral"] = out["neutral"] & out["mask"]
     return out
@@ -313,8 +334,6 @@ def repeat_motions(episodes: Sequence[Episode], repeat: Mapping[str, int]) -> li
     once; motions not named once). Why: two of the three motions start by fetching the tool, so
     the start of picking is the minority choice; repeating its episodes balances what the model
     sees at the neutral pose without new demonstrations."""
-    from dava_sim.layouts import MOTIONS
-
     for motion, k in repeat.items():
         if motion not in MOTIONS:
             raise ValueError(f"motion_repeat: unknown motion {motion!r}; valid motions: "

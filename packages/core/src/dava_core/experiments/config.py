@@ -81,6 +81,9 @@ class AugmentSettings:
     image_hold_steps: int = 0  # k: the images held over the first 1..k steps
     image_hold_at: str = "start"  # start: the first frame only; stages: every start from neutral
     tail_hold_steps: int = 0  # each sequence continued this many steps at its final rest
+    # motions whose sequences get no tail hold (dragging: a consecutive episode picks on from
+    # the state a dragging one ends in)
+    tail_hold_skip: list[str] = field(default_factory=list)
 
 
 @dataclass

@@ -745,7 +745,7 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise. A lever "
           "is taken only when it holds over three seeds.", "",
           _md_table(table), "",
-          "Training, per seed (blank for references and re-evaluations without training):", "",
+          "Training, per seed (`-`: a reference or a re-evaluation, which did not train):", "",
           _md_table(training.set_index("lever")), "",
           f"- Commit(s): {', '.join(commits) or '(none recorded)'}",
           "- Runs (per seed, in the seeds' order):",

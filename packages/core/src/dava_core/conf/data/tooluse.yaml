@@ -22,3 +22,4 @@ augment:               # training-time augmentation, 0 = off (dava_core.data.dat
   image_hold_steps: 0  # how many: 1..k drawn per sequence (the start must come from frame 0)
   image_hold_at: start # start: the first frame; stages: also before each later start from neutral
   tail_hold_steps: 0   # each sequence continued this many steps at its final rest (in the loss)
+  tail_hold_skip: []   # motions without it (dragging: consecutive picks on from where it ends)
