@@ -181,8 +181,9 @@ class Collate:
         neutral = torch.stack([_pad_to(it["neutral"], t) for it in items])
         mask = torch.arange(t)[None, :] < lengths[:, None]
         batch = {"image": image, "joint": joint, "joint_in": joint, "target": target,
-                 "mask": mask, "neutral": neutral & mask, "length": lengths,
-                 "motion": torch.stack([it["motion"] for it in items])}
+                 "mask": mask, "neutral": neutral & mask, "length": lengths}
+        if all("motion" in it for it in items):  # EpisodeDataset's items have it
+            batch["motion"] = torch.stack([it["motion"] for it in items])
         if self.augment is not None:
             return augment_batch(batch, self.augment)
         return dict(batch, image=_to_unit(image))
@@ -201,9 +202,15 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     batch is not modified."""
     given = batch["image"]
     if cfg.tail_hold_steps > 0:
-        skip = torch.tensor([MOTIONS.index(m) for m in cfg.tail_hold_skip], dtype=torch.int64)
-        batch = extend_at_rest(batch, cfg.tail_hold_steps,
-                               held=~torch.isin(batch["motion"], skip))
+        held = None
+        if cfg.tail_hold_skip:
+            if "motion" not in batch:
+                raise KeyError("augment.tail_hold_skip needs each sequence's motion (batch key "
+                               "'motion', as EpisodeDataset's items carry it)")
+            skip = torch.tensor([MOTIONS.index(m) for m in cfg.tail_hold_skip],
+                                dtype=torch.int64)
+            held = ~torch.isin(batch["motion"], skip)
+        batch = extend_at_rest(batch, cfg.tail_hold_steps, held=held)
     image = batch["image"]
     b = image.shape[0]
     shape = (b, 1, 1, 1, 1)
