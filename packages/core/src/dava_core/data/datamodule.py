@@ -34,7 +34,7 @@ from torch.utils.data import DataLoader, Sampler
 from torch.utils.data import Dataset as TorchDataset
 
 from dava_core.data.normalize import Normalizer
-from dava_core.data.windows import WindowedLoader
+from dava_core.data.windows import WindowedLoader, check_tbptt
 
 NEUTRAL_PHASE = "neutral"
 
@@ -383,13 +383,7 @@ class DemoDataModule(L.LightningDataModule):
         tbptt_steps: int = 0,
     ) -> None:
         super().__init__()
-        if (isinstance(tbptt_steps, bool) or not isinstance(tbptt_steps, int)
-                or tbptt_steps < 0 or tbptt_steps == 1):
-            raise ValueError(f"tbptt_steps must be a whole number >= 2, or 0 for whole "
-                             f"sequences, got {tbptt_steps!r}")
-        if tbptt_steps and not bucket_by_length:
-            raise ValueError("tbptt_steps > 0 needs bucket_by_length=true (a window of a padded "
-                             "batch would carry the state of padding)")
+        check_tbptt(tbptt_steps, bool(bucket_by_length))
         self.tbptt_steps = int(tbptt_steps)
         self.path = Path(path)
         self.batch_size = int(batch_size)

@@ -23,6 +23,18 @@ from typing import Any
 from torch import Tensor
 
 
+def check_tbptt(steps: object, bucketed: bool, key: str = "tbptt_steps",
+                bucket_key: str = "bucket_by_length") -> None:
+    """The one check of a truncated-BPTT setting (the data module's, and the Hydra config's
+    with its keys' names): 0, or a whole number of steps >= 2 on equal-length batches."""
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0 or steps == 1:
+        raise ValueError(f"{key} must be a whole number of steps >= 2, or 0 for whole "
+                         f"sequences, got {steps!r}")
+    if steps and not bucketed:
+        raise ValueError(f"{key} > 0 needs {bucket_key}=true (windows of a padded batch would "
+                         "carry the state of its padding)")
+
+
 def window_bounds(length: int, steps: int) -> list[tuple[int, int]]:
     """``[(t0, t1), ...]`` covering ``range(length)`` in windows of ``steps`` (the last one
     shorter). A last window of a single step has no next-step pair, so it joins the one
@@ -63,8 +75,9 @@ class WindowedLoader:
 
     def __init__(self, loader: Iterable[dict[str, Tensor]], steps: int,
                  lengths: Iterable[int] | None = None) -> None:
-        if int(steps) < 2:
-            raise ValueError(f"tbptt steps must be >= 2 (0 = whole sequences), got {steps}")
+        check_tbptt(steps, bucketed=True)
+        if not steps:
+            raise ValueError("a WindowedLoader needs tbptt steps >= 2 (0: use the loader itself)")
         self.loader, self.steps = loader, int(steps)
         self._len = (None if lengths is None else
                      sum(len(window_bounds(int(n), self.steps)) for n in lengths))

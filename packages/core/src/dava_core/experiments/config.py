@@ -337,13 +337,13 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     if not 0.0 <= t.lr_min_ratio <= 1.0:
         raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
     _positive(t.attention_lr_scale, "trainer.attention_lr_scale")
-    tbptt = t.get("tbptt_steps", 0)
-    if isinstance(tbptt, bool) or not isinstance(tbptt, int) or tbptt < 0 or tbptt == 1:
-        raise ConfigError(f"trainer.tbptt_steps must be a whole number of steps >= 2, or 0 "
-                          f"for whole sequences, got {tbptt!r}")
-    if tbptt and not cfg.data.bucket_by_length:
-        raise ConfigError("trainer.tbptt_steps > 0 needs data.bucket_by_length=true (windows "
-                          "of a padded batch would carry the state of its padding)")
+    from dava_core.data.windows import check_tbptt
+
+    try:  # the data module's own check, its message naming the Hydra keys
+        check_tbptt(t.get("tbptt_steps", 0), bool(cfg.data.bucket_by_length),
+                    "trainer.tbptt_steps", "data.bucket_by_length")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     _positive(cfg.data.batch_size, "data.batch_size")
     if not float(cfg.data.get("frame_gain", 0.0)) >= 0:
         raise ConfigError(f"data.frame_gain must be >= 0 (0 = frames as they are), got "
