@@ -59,6 +59,26 @@ def test_live_cell_is_left_alone_dead_one_resumed(tracking_uri: str) -> None:
     assert len(client.search_runs([exp])) == 1
 
 
+def test_a_dead_run_of_another_commit_is_not_continued(tracking_uri: str) -> None:
+    """A killed cell is resumed only by the commit that started it: a sweep at another commit
+    starts the cell anew and marks the old run KILLED, saying why; nothing is deleted."""
+    client = tr.connect(tracking_uri)
+    old = cells.open_cell(client, "commits", model="passive_single", seed=0, cfg=CFG)
+    client.set_tag(old.run_id, tr.TAG_GIT_COMMIT, "0" * 40)  # started by other code
+    client.set_terminated(old.run_id, status="KILLED")
+    cell = cells.open_cell(client, "commits", model="passive_single", seed=0, cfg=CFG)
+    assert cell.action == "new" and cell.run_id != old.run_id
+    run = client.get_run(old.run_id)
+    assert run.info.status == "KILLED"
+    assert run.data.tags[cells.TAG_NOT_RESUMED].startswith(f"started by commit {'0' * 40}")
+    # the new run, killed in turn, is resumed by this same commit
+    client.set_terminated(cell.run_id, status="KILLED")
+    again = cells.open_cell(client, "commits", model="passive_single", seed=0, cfg=CFG)
+    assert (again.action, again.run_id) == ("resume", cell.run_id)
+    exp = client.get_experiment_by_name("commits").experiment_id
+    assert len(client.search_runs([exp], run_view_type=3)) == 2
+
+
 def test_a_cell_run_names_its_source_in_mlflow_own_tags(tracking_uri: str) -> None:
     """The UI's Source and Version columns read MLflow's standard tags: the entry point and
     the commit of the checkout that holds this code."""

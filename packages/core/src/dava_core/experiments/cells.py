@@ -6,8 +6,12 @@ experiment:
 ==========  ==================================================================================
 ``skip``    a FINISHED run exists (``tracking.skip_finished``)
 ``busy``    a RUNNING run whose owner is alive: another sweep trains it now, leave it alone
-``resume``  a KILLED run, or a RUNNING one whose owner is dead: continue it and take it over
-``new``     none of the above: a RUNNING run with the provenance tags and the config as params
+``resume``  a KILLED run, or a RUNNING one whose owner is dead, started by the same commit:
+            continue it and take it over
+``new``     none of the above: a RUNNING run with the provenance tags and the config as params.
+            A dead run of another commit is not continued (its checkpoint would go on under
+            code that did not start it, and the run would name the wrong commit): it is
+            marked KILLED with ``dava.not_resumed`` saying why, and the cell starts anew
 ==========  ==================================================================================
 
 Ownership: a run being trained carries ``dava.owner`` (``host:pid:start``) and
@@ -46,6 +50,7 @@ from dava_core.experiments.tracking import (
     TAG_CONFIG_HASH,
     TAG_DATASET_CHECKSUM,
     TAG_ERROR,
+    TAG_GIT_COMMIT,
     TAG_MODEL,
     TAG_PRESET,
     TAG_SEED,
@@ -53,12 +58,14 @@ from dava_core.experiments.tracking import (
     TrackingError,
     config_hash,
     get_or_create_experiment,
+    git_state,
     log_params,
     provenance_tags,
     store_lock,
 )
 
 TAG_OWNER = "dava.owner"
+TAG_NOT_RESUMED = "dava.not_resumed"  # why a dead run of another commit was left, not continued
 TAG_HEARTBEAT = "dava.heartbeat"
 HEARTBEAT_S = 30.0  # how often a training job refreshes its run's heartbeat
 STALE_AFTER_S = 120.0  # a heartbeat older than this: the owner is dead
@@ -263,7 +270,15 @@ def _decide(client: MlflowClient, exp_id: str, model: str, seed: int, h: str,
         if owner_alive(run.data.tags):
             return "busy", run
     if resume and (old := find_resumable_run(client, exp_id, model, seed, h)):
-        return "resume", old
+        started_by = old.data.tags.get(TAG_GIT_COMMIT, "")
+        here = git_state()[0]
+        if started_by == here:
+            return "resume", old
+        client.set_tag(old.info.run_id, TAG_NOT_RESUMED,
+                       f"started by commit {started_by or 'unknown'}; a later sweep at commit "
+                       f"{here} trained the cell anew (a run is continued only by the code "
+                       "that started it)")
+        client.set_terminated(old.info.run_id, status="KILLED")
     return "new", None
 
 
