@@ -22,7 +22,8 @@ def trained(request, tmp_path_factory, disc_writer) -> tuple[str, Path, Path]:
     name = request.param
     d = tmp_path_factory.mktemp(name)
     data = disc_writer(d, lengths=(10, 8, 9), val_lengths=(9,))
-    ckpt, trainer = fit_model(name, data, d / "run", max_epochs=2, seed=1, batch_size=2,
+    ckpt, trainer = fit_model(name, {"path": data, "batch_size": 2},
+                              {"max_epochs": 2, "val_every_n_epochs": 1}, d / "run", seed=1,
                               progress_bar=False)
     terms = ["loss", "loss_joint", "loss_image"] + (["loss_coord"] if name == "fcn_attention"
                                                      else [])

@@ -79,8 +79,9 @@ def test_probe_callback_logs_every_k_epochs(tmp_path, synth_writer) -> None:
 
     path = synth_writer(tmp_path, lengths=(6, 6, 6), val_lengths=(6,))
     probe = AttentionProbeCallback(str(path), every_n_epochs=2)
-    fit_model("passive_single", path, tmp_path / "run", max_epochs=3, batch_size=2,
-              progress_bar=False, callbacks=[probe], accelerator="cpu")
+    fit_model("passive_single", {"path": path, "batch_size": 2},
+              {"max_epochs": 3, "accelerator": "cpu"}, tmp_path / "run", progress_bar=False,
+              callbacks=[probe])
     assert [h["epoch"] for h in probe.history] == [1.0, 2.0]  # epoch 2 and the last
     last = probe.history[-1]
     # the synthetic episodes project only the object: no tool R^2

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import lightning as L
 import pytest
 import torch
@@ -44,9 +46,9 @@ def test_cosine_schedule_anneals_to_the_final_rate(tmp_path, synth_writer) -> No
         def on_train_epoch_start(self, trainer, pl_module) -> None:
             rates.append(trainer.optimizers[0].param_groups[0]["lr"])
 
-    fit_model("passive_single", path, tmp_path / "run", max_epochs=4, lr=1e-2,
-              lr_schedule="cosine", lr_min_ratio=0.1, batch_size=2, progress_bar=False,
-              callbacks=[Record()], accelerator="cpu")
+    fit_model("passive_single", {"path": path, "batch_size": 2},
+              {"max_epochs": 4, "lr": 1e-2, "lr_schedule": "cosine", "lr_min_ratio": 0.1,
+               "accelerator": "cpu"}, tmp_path / "run", progress_bar=False, callbacks=[Record()])
     assert rates[0] == pytest.approx(1e-2)
     assert all(a > b for a, b in zip(rates, rates[1:], strict=False))  # decreasing every epoch
     assert rates[-1] > 1e-3  # ends at lr * 0.1 after the last epoch, not before it
@@ -89,9 +91,9 @@ def test_training_without_the_nan_fill_gives_the_same_weights(tmp_path, synth_wr
 
     def fit(run: str) -> dict[str, torch.Tensor]:
         ckpt, trainer = train_mod.fit_model(
-            "active_layered", path, tmp_path / run, max_epochs=2, lr=1e-2, batch_size=2,
-            progress_bar=False, accelerator="cpu", callbacks=[Flag()],
-            trainer_kwargs={"deterministic": True})
+            "active_layered", {"path": path, "batch_size": 2},
+            {"max_epochs": 2, "lr": 1e-2, "accelerator": "cpu", "deterministic": True},
+            tmp_path / run, progress_bar=False, callbacks=[Flag()])
         return {k: v.clone() for k, v in trainer.lightning_module.state_dict().items()}
 
     assert torch.utils.deterministic.fill_uninitialized_memory  # torch's default
@@ -104,3 +106,27 @@ def test_training_without_the_nan_fill_gives_the_same_weights(tmp_path, synth_wr
     assert seen and all(seen)
     assert fast.keys() == filled.keys()
     assert all(torch.equal(fast[k], filled[k]) for k in fast)
+
+
+@pytest.mark.parametrize("model, data, trainer, message", [
+    ("active_layered", {"batchsize": 2}, {}, r"unknown data key\(s\) \['batchsize'\]"),
+    ("active_layered", {"batch_size": 0}, {}, "batch_size must be a whole number >= 1"),
+    ("active_layered", {"augment": {"image_noise": -1}}, {}, "augment.image_noise must be >= 0"),
+    ("active_layered", {}, {"lr": 0}, "lr must be > 0"),
+    ("active_layered", {}, {"epochs": 3}, r"unknown trainer key\(s\) \['epochs'\]"),
+    ("active_layered", {}, {"tbptt_steps": 1}, "tbptt_steps must be a whole number of steps"),
+    ({"name": "active_layered", "heads": 0}, {}, {}, r"model.heads must be > 0"),
+    ({"name": "vanilla_fcn", "heads": 2}, {}, {}, "model.heads does not apply to model"),
+    ("bogus", {}, {}, "unknown model 'bogus'"),
+])
+def test_fit_model_checks_its_typed_configs_before_any_work(model, data, trainer, message,
+                                                            tmp_path: Path) -> None:
+    """Each value is checked once, by the config class that owns it (data.config,
+    training.config, the model's own classes), before the dataset is read or a folder made."""
+    from dava_core.training.train import fit_model
+
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match=message):
+        fit_model(model, {"path": str(tmp_path / "absent.h5"), **data},
+                  {"max_epochs": 1, **trainer}, out, progress_bar=False)
+    assert not out.exists()

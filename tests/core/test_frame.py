@@ -45,8 +45,8 @@ def test_mean_frame_is_the_training_splits(make_dataset) -> None:
 def test_fit_centres_frames_and_the_checkpoint_carries_the_mean(name, tmp_path,
                                                                synth_writer) -> None:
     data = synth_writer(tmp_path, lengths=(10, 11), val_lengths=(9,))
-    ckpt, _ = fit_model(name, data, tmp_path / "run", max_epochs=1, seed=0, frame_gain=4.0,
-                        progress_bar=False)
+    ckpt, _ = fit_model(name, {"path": data, "frame_gain": 4.0}, {"max_epochs": 1},
+                        tmp_path / "run", seed=0, progress_bar=False)
     dm = DemoDataModule(data)
     dm.setup()
     module = load_module(ckpt)

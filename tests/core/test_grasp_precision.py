@@ -83,7 +83,8 @@ def test_probe_callback_logs_precision_on_the_validation_episodes(tmp_path: Path
     probe = AttentionProbeCallback(str(path), every_n_epochs=1)
     assert [ep.name for ep in probe.precision_episodes] == \
         [ep.name for ep in read_dataset(path).splits["val"]]
-    fit_model("active_layered", path, tmp_path / "run", max_epochs=1, batch_size=1,
-              progress_bar=False, callbacks=[probe], accelerator="cpu")
+    fit_model("active_layered", {"path": path, "batch_size": 1},
+              {"max_epochs": 1, "accelerator": "cpu"}, tmp_path / "run", progress_bar=False,
+              callbacks=[probe])
     last = probe.history[-1]
     assert last[TIP_METRIC] > 0 and last[GRASP_TIP_METRIC] > 0

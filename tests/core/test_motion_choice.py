@@ -98,8 +98,9 @@ def test_probe_callback_logs_the_onset_for_a_model_without_attention(tmp_path,
     path = make_dataset(lengths=(8, 8, 8, 8), val_lengths=(8,),
                         motions=("picking", "dragging"))
     probe = AttentionProbeCallback(str(path), every_n_epochs=1)
-    fit_model("vanilla_fcn", path, tmp_path / "run", max_epochs=2, batch_size=2,
-              progress_bar=False, callbacks=[probe], accelerator="cpu")
+    fit_model("vanilla_fcn", {"path": path, "batch_size": 2},
+              {"max_epochs": 2, "accelerator": "cpu"}, tmp_path / "run", progress_bar=False,
+              callbacks=[probe])
     assert [h["epoch"] for h in probe.history] == [0.0, 1.0]
     # and the precision probe, which needs no attention either
     assert set(probe.history[-1]) == {"epoch", "choice/onset_r2", "precision/tip_cm",

@@ -17,7 +17,12 @@ from dava_core.evaluation.policy import (
 )
 from dava_core.models.lightning_module import SequenceLightningModule
 from dava_core.models.model import VARIANTS
-from dava_core.models.registry import available_models, build_module, register_model
+from dava_core.models.registry import (
+    available_models,
+    build_module,
+    register_model,
+    unregister_model,
+)
 from dava_core.training.train import fit_model
 
 J = 8
@@ -28,8 +33,9 @@ def trained(tmp_path_factory, synth_writer) -> tuple[Path, Path]:
     """One short fit_model run shared by the checkpoint tests: (checkpoint, dataset)."""
     d = tmp_path_factory.mktemp("fit")
     data = synth_writer(d, lengths=(10, 11, 12), val_lengths=(9,))
-    ckpt, trainer = fit_model("active_layered", data, d / "run", max_epochs=2, seed=3,
-                              gradient_clip_val=1.0, progress_bar=True)
+    ckpt, trainer = fit_model("active_layered", {"path": data},
+                              {"max_epochs": 2, "gradient_clip_val": 1.0,
+                               "val_every_n_epochs": 1}, d / "run", seed=3, progress_bar=True)
     metrics = trainer.callback_metrics
     for stage in ("train", "val"):
         for term in ("loss", "loss_joint", "loss_feat", "loss_coord", "loss_neutral"):
@@ -181,6 +187,7 @@ def test_subclass_contract_minimal_model() -> None:
     assert nxt.shape == (3, J) and info == {}
     with pytest.raises(ValueError, match="already registered"):
         register_model("test_last", lambda **kw: None)
+    unregister_model("test_last")
 
 
 def test_joint_feedback_feeds_the_mix_of_measured_joints_and_the_previous_command(

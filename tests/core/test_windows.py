@@ -103,11 +103,14 @@ def test_a_window_without_its_predecessor_is_refused(make_dataset) -> None:
 def test_one_update_per_window_and_one_window_is_plain_training(make_dataset, tmp_path,
                                                                 name: str) -> None:
     path = make_dataset(lengths=(12, 12, 12, 12), val_lengths=())
-    common = dict(max_epochs=2, seed=3, lr=3e-3, batch_size=2, bucket_by_length=True,
-                  progress_bar=False, accelerator="cpu", gradient_clip_val=1.0)
-    _, plain = fit_model(name, path, tmp_path / "plain", **common)
-    _, whole = fit_model(name, path, tmp_path / "whole", tbptt_steps=50, **common)
-    _, windowed = fit_model(name, path, tmp_path / "windowed", tbptt_steps=5, **common)
+    data = {"path": path, "batch_size": 2, "bucket_by_length": True}
+    trainer = {"max_epochs": 2, "lr": 3e-3, "accelerator": "cpu", "gradient_clip_val": 1.0,
+               "val_every_n_epochs": 1}
+    _, plain = fit_model(name, data, trainer, tmp_path / "plain", seed=3, progress_bar=False)
+    _, whole = fit_model(name, data, {**trainer, "tbptt_steps": 50}, tmp_path / "whole", seed=3,
+                         progress_bar=False)
+    _, windowed = fit_model(name, data, {**trainer, "tbptt_steps": 5}, tmp_path / "windowed",
+                            seed=3, progress_bar=False)
     assert plain.global_step == whole.global_step == 2 * 2  # 2 batches per epoch
     assert windowed.global_step == 2 * 2 * 3  # 12 steps in windows of 5: 0-5, 5-10, 10-12
     a, b = plain.lightning_module.state_dict(), whole.lightning_module.state_dict()
@@ -127,12 +130,14 @@ def test_windows_need_equal_length_batches(make_dataset) -> None:
 
 def test_windowed_training_is_deterministic(make_dataset, tmp_path) -> None:
     path = make_dataset(lengths=(12, 12, 12, 12), val_lengths=())
-    common = dict(max_epochs=1, seed=5, lr=3e-3, batch_size=2, bucket_by_length=True,
-                  progress_bar=False, accelerator="cpu", tbptt_steps=4,
-                  augment={"joint_dropout": 0.5, "image_noise": 0.01, "tail_hold_steps": 2})
+    data = {"path": path, "batch_size": 2, "bucket_by_length": True,
+            "augment": {"joint_dropout": 0.5, "image_noise": 0.01, "tail_hold_steps": 2}}
+    trainer = {"max_epochs": 1, "lr": 3e-3, "accelerator": "cpu", "tbptt_steps": 4}
     L.seed_everything(0)
-    _, one = fit_model("active_layered", path, tmp_path / "a", **common)
-    _, two = fit_model("active_layered", path, tmp_path / "b", **common)
+    _, one = fit_model("active_layered", data, trainer, tmp_path / "a", seed=5,
+                       progress_bar=False)
+    _, two = fit_model("active_layered", data, trainer, tmp_path / "b", seed=5,
+                       progress_bar=False)
     a, b = one.lightning_module.state_dict(), two.lightning_module.state_dict()
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)

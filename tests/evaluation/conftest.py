@@ -65,6 +65,7 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("tiny")
     data = collect(CollectConfig(out=d / "demo.h5", image_size=32, motions=("picking",),
                                  val_per_motion=0), progress=False)
-    ckpt, _ = fit_model("active_layered", data, d / "run", max_epochs=1, seed=0,
-                        progress_bar=False, accelerator="cpu")
+    ckpt, _ = fit_model("active_layered", {"path": data},
+                        {"max_epochs": 1, "accelerator": "cpu", "val_every_n_epochs": 1},
+                        d / "run", seed=0, progress_bar=False)
     return ckpt

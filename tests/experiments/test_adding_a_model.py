@@ -133,12 +133,15 @@ def test_a_registered_model_trains_and_runs_the_closed_loop(toy_model: str, tmp_
     from dava_core.experiments.tune.trial_config import compose
 
     data = _dataset(tmp_path / "toy.h5")
-    cfg = compose(["experiment=smoke", "model=toy", f"data.path={data}", "trainer.max_epochs=2",
+    cfg = compose(["experiment=smoke", "model=toy", "model.hidden=5", f"data.path={data}",
+                   "trainer.max_epochs=2",
                    "eval.curve_every_n_epochs=0", "eval.attention_probe_every_n_epochs=0",
                    "data.frame_gain=0"], tmp_path / "run")
     dc.validate(cfg)
     ckpt, trainer = fit_from_config(cfg, tmp_path / "run", logger=False)
     assert trainer.global_step > 0 and ckpt.is_file()
+    # the toy's own key, set on the command line, reached its network (no schema edited)
+    assert trainer.lightning_module.model.cell.hidden_size == 5
     out = tmp_path / "eval"
     rc = evaluate(["--checkpoint", str(ckpt), "--motions", "picking", "--trials", "1",
                    "--horizon", "3", "--videos", "0", "--out", str(out), "--quiet"])

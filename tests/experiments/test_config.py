@@ -79,7 +79,7 @@ def test_every_model_composes(model: str, tmp_path: Path) -> None:
                 cpu.value_activation) == (0.0, 0.0, 0.9, 3.16, "tanh")
         paper = _compose("config", [f"model={model}", "experiment=paper"], tmp_path).model
         assert paper.query_norm is None  # the paper's unbounded queries
-        assert paper.value_activation is None  # the model's default: linear, as printed
+        assert paper.value_activation == "linear"  # the model's default, as printed
     if model == "fcn_attention":  # a baseline keeps its own losses in every preset
         assert cfg.model.alpha_coord == 0.1
     # a recipe file may set data keys for its model: FCN Attention trains without the image
@@ -125,47 +125,72 @@ def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Pat
         source = module.hparams["model"] if key in arch else module.hparams["loss"]
         assert source[key] == value, key
     set_keys = {k for k, v in OmegaConf.to_container(cfg.model).items() if v is not None}
-    assert set_keys - {"name"} == set(arch) | set(loss)
+    assert set_keys - {"name"} == set(arch) | set(loss)  # every key goes to one of the two
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (["model.rnn_units=64"], "model.rnn_units does not apply to model 'active_layered'"),
-    (["model.heads=0"], "model.heads must be > 0, got 0"),
-    (["model.query_norm=0"], "model.query_norm must be > 0, got 0"),
-    (["model=vanilla_fcn", "model.query_norm=3"],
-     "model.query_norm does not apply to model 'vanilla_fcn'"),
-    (["model=fcn_attention", "model.strides=[2,1]"], "model 'fcn_attention': strides needs 3"),
-    (["model=vanilla_fcn", "model.q_dim=3"], "model.q_dim does not apply to model 'vanilla_fcn'"),
-    (["model.value_activation=relu"], "value_activation must be one of linear, tanh"),
-    (["model=fcn_attention", "model.value_activation=tanh"],
-     "model.value_activation does not apply to model 'fcn_attention'"),
-    (["model.action_chunk=0"], "action_chunk must be an integer >= 1"),
-    (["model=vanilla_fcn", "model.chunk_decay=-1"], "chunk_decay must be >= 0"),
+    (["model.heads=0"], r"model.heads must be > 0, got 0 \(model 'active_layered'\)"),
+    (["model.query_norm=0"], "model.query_norm must be > 0 or null"),
+    (["model=fcn_attention", "model.strides=[2,1]"], "model.strides needs 3 entries"),
+    (["model.value_activation=relu"], "model.value_activation must be one of linear, tanh"),
+    (["model.action_chunk=0"], "model.action_chunk must be an integer >= 1"),
+    (["model=vanilla_fcn", "model.chunk_decay=-1"], "model.chunk_decay must be >= 0"),
+    (["model.alpha_joint=-1"], "model.alpha_joint must be >= 0"),
+    (["model=vanilla_fcn", "model.alpha_image=-0.5"], "model.alpha_image must be >= 0"),
 ])
-def test_model_keys_are_checked_against_the_module(overrides: list[str], message: str,
-                                                   tmp_path: Path) -> None:
+def test_model_values_are_checked_by_the_module_config(overrides: list[str], message: str,
+                                                       tmp_path: Path) -> None:
     cfg = _compose("config", overrides, tmp_path)
     with pytest.raises(dc.ConfigError, match=message):
         dc.validate(cfg, check_dataset=False)
 
 
-def test_the_expert_needs_no_dataset_and_takes_no_model_keys(tmp_path: Path) -> None:
+@pytest.mark.parametrize("overrides, key, keys_class", [
+    (["model.rnn_units=64"], "model.rnn_units", "ActiveLayeredKeys"),
+    (["model=vanilla_fcn", "model.query_norm=3"], "model.query_norm", "VanillaFcnKeys"),
+    (["model=vanilla_fcn", "model.q_dim=3"], "model.q_dim", "VanillaFcnKeys"),
+    (["model=fcn_attention", "model.value_activation=tanh"], "model.value_activation",
+     "FcnAttentionKeys"),
+    (["model=expert", "model.heads=4"], "model.heads", "ExpertKeys"),
+    (["model=mean_plan", "model.heads=4"], "model.heads", "MeanPlanKeys"),
+])
+def test_a_key_the_model_does_not_have_is_refused_at_composition(
+        overrides: list[str], key: str, keys_class: str) -> None:
+    """Each model's keys are its own config classes' (model_schema/<name>): a key of another
+    model fails composition, naming the key and the model's keys."""
+    with initialize_config_module(dc.CONF_MODULE, version_base="1.3"):
+        with pytest.raises(ConfigCompositionException) as info:
+            compose("config", overrides)
+    text = f"{info.value} {info.value.__cause__}"
+    assert f"'{key}'" in text and keys_class in text
+
+
+def test_a_model_key_is_typed_by_its_module_config() -> None:
+    with initialize_config_module(dc.CONF_MODULE, version_base="1.3"):
+        with pytest.raises(ConfigCompositionException, match="model.heads=abc"):
+            compose("config", ["model.heads=abc"])
+        cfg = compose("config", ["model=vanilla_fcn"])
+    # every key of the model at its default, from its own config classes
+    from dava_baselines.loss import VanillaLossConfig
+    from dava_baselines.vanilla_fcn import VanillaFCNConfig
+
+    want = {**VanillaFCNConfig().to_dict(), **VanillaLossConfig().to_dict()}
+    got = OmegaConf.to_container(cfg.model)
+    assert got.pop("name") == "vanilla_fcn"
+    assert set(got) == set(want) and got["rnn_units"] == 50  # conf/model/vanilla_fcn.yaml's
+
+
+def test_the_expert_needs_no_dataset(tmp_path: Path) -> None:
     cfg = _compose("config", ["model=expert", "data.path=/nonexistent.h5"], tmp_path)
     dc.validate(cfg)
-    cfg = _compose("config", ["model=expert", "model.heads=4"], tmp_path)
-    with pytest.raises(dc.ConfigError, match="model 'expert' takes no model.\\* keys"):
-        dc.validate(cfg, check_dataset=False)
 
 
-def test_the_blind_reference_needs_its_dataset_and_takes_no_model_keys(tmp_path: Path) -> None:
+def test_the_blind_reference_needs_its_dataset(tmp_path: Path) -> None:
     """The mean plan is the dataset's: a missing file stops it at start-up, naming data.path;
     the expert on the selection set needs the dataset too (its collection seed seeds the set)."""
     cfg = _compose("config", ["model=mean_plan", "data.path=/nonexistent.h5"], tmp_path)
     with pytest.raises(dc.ConfigError, match="dataset file /nonexistent.h5 does not exist"):
         dc.validate(cfg)
-    cfg = _compose("config", ["model=mean_plan", "model.heads=4"], tmp_path)
-    with pytest.raises(dc.ConfigError, match="model 'mean_plan' takes no model.\\* keys"):
-        dc.validate(cfg, check_dataset=False)
     cfg = _compose("config", ["model=expert", "data.path=/nonexistent.h5",
                               "eval.layout_set=selection"], tmp_path)
     with pytest.raises(dc.ConfigError, match="eval.layout_set=selection is seeded by the "

@@ -165,7 +165,8 @@ def test_bad_input_is_one_error_before_any_trial(home: Path, tmp_path: Path,
     wrong_model = tmp_path / "tune_wrong.yaml"
     wrong_model.write_text("overrides: [experiment=smoke]\n"
                            "params:\n  model.rnn_units: {type: int, low: 8, high: 16}\n")
-    assert "does not apply to model 'active_layered'" in _error([str(wrong_model)], capsys)
+    msg = _error([str(wrong_model)], capsys)  # a key of another model: not one of this model's
+    assert "params.model.rnn_units: model.rnn_units=8 does not apply" in msg
     assert "cannot open the Optuna storage" in _error(["smoke", "--storage", "nosuchdb://x"],
                                                       capsys)
     pw = _error(["smoke", "--storage", "postgresql://me:secret@127.0.0.1:1/db"], capsys)

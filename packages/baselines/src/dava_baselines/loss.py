@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from dava_core.models.chunking import joint_loss
 from dava_core.models.masked import masked_mse, next_step_mask
-from dava_core.models.plain_config import PlainConfig
+from dava_core.models.plain_config import PlainConfig, check_signs
 from torch import Tensor
 
 
@@ -29,6 +29,9 @@ class VanillaLossConfig(PlainConfig):
 
     alpha_joint: float = 0.9
     alpha_image: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_signs(self, non_negative=("alpha_joint", "alpha_image"))
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,9 @@ class AttentionLossConfig(PlainConfig):
     alpha_image: float = 0.1
     alpha_coord: float = 0.1
     stop_target_grad: bool = False
+
+    def __post_init__(self) -> None:
+        check_signs(self, non_negative=("alpha_joint", "alpha_image", "alpha_coord"))
 
 
 def next_step_losses(out: dict[str, Tensor], batch: dict[str, Tensor],

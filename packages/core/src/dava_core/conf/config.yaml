@@ -5,6 +5,8 @@
 defaults:
   - dava_schema
   - data: tooluse
+  # the model's typed keys at its defaults (experiments/config.py, model_schema), then its yaml
+  - model_schema@model: ${model}
   - model: active_layered
   - trainer: default
   - eval: default

@@ -20,7 +20,7 @@ memory as uint8; frames become float per batch.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -33,102 +33,11 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Sampler
 from torch.utils.data import Dataset as TorchDataset
 
+from dava_core.data.config import AugmentConfig, DataConfig, check_motion_repeat
 from dava_core.data.normalize import Normalizer
 from dava_core.data.windows import WindowedLoader, check_tbptt
 
 NEUTRAL_PHASE = "neutral"
-
-
-IMAGE_HOLD_AT = ("start", "stages")
-
-
-@dataclass(frozen=True)
-class AugmentConfig:
-    """Training-time augmentation; every amount 0 (off) by default.
-
-    brightness: max absolute shift added to a whole sequence's pixels ([0, 1] units);
-    contrast: max relative change of contrast about the sequence mean;
-    image_noise: std of per-pixel Gaussian noise; joint_noise: std of Gaussian noise on the
-    *input* joints in normalised units (targets stay clean); joint_dropout: probability that
-    a sequence's input joints are all replaced by its first frame's (the neutral pose), so
-    that the motion must be read from the images (teacher-forced joints reveal which motion
-    is under way after a few steps, and a model can learn to rely on them alone);
-    joint_hold_steps: 0 holds a dropped sequence's joints for all of it; k > 0 only for its
-    first j steps, j drawn uniformly from 1..k per sequence, the demonstrated joints after. The
-    closed loop starts like that: the arm has barely moved when the motion must be chosen, and
-    later the joints are the model's best guide to where the arm is.
-    image_hold: probability that a sequence's input *images* are held at its first frame over
-    its first j steps, j drawn uniformly from 1..``image_hold_steps`` per sequence (the
-    demonstrated frames after; targets unchanged). Teacher-forced, the frames after the first
-    show the demonstrated arm already moving towards the bottle or the tool, so the start of a
-    motion can be copied from them; in closed loop those frames show the model's own start.
-    Held, the first commands must come from the first frame: from where the bottle is.
-    image_hold_at: ``"start"`` holds only the first frame as above; ``"stages"`` also holds
-    the last neutral frame before every later start of motion (consecutive: the pick after the
-    drag starts from neutral, and where it goes must come from where the drag left the bottle),
-    each over its own 1..``image_hold_steps`` steps.
-    tail_hold_steps: every sequence extended by this many steps of its last frame (image,
-    joints, command), in the loss: a demonstration ends at rest at neutral (holding the
-    bottle), and the closed loop runs on past it (the evaluation horizon is 1.2x the
-    demonstration), where a model that never saw the rest continue may do anything (measured:
-    Active+Layered lifts the bottle in consecutive, then opens the gripper at steps 133-136).
-    tail_hold_skip: motions whose sequences get no tail hold (their extra steps are padding,
-    out of the loss). A dragging demonstration ends in the very state (neutral, the bottle
-    dragged close) from which a consecutive one goes on to pick, and the two start alike: a
-    rest held after the drag teaches the opposite of the pick at the same state, and a model
-    that averages the two reaches short.
-    """
-
-    brightness: float = 0.0
-    contrast: float = 0.0
-    image_noise: float = 0.0
-    joint_noise: float = 0.0
-    joint_dropout: float = 0.0
-    joint_hold_steps: int = 0
-    image_hold: float = 0.0
-    image_hold_steps: int = 0
-    image_hold_at: str = "start"
-    tail_hold_steps: int = 0
-    tail_hold_skip: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        # The one check of these amounts: the Hydra config's validation calls it too (naming
-        # data.augment.*), so `fit_model(augment=...)` callers get the same message instead of
-        # noise with a negative std or a silent no-op.
-        if self.image_hold_at not in IMAGE_HOLD_AT:
-            raise ValueError(f"augment.image_hold_at must be one of {', '.join(IMAGE_HOLD_AT)}, "
-                             f"got {self.image_hold_at!r}")
-        for key, value in self._amounts().items():
-            if not value >= 0:
-                raise ValueError(f"augment.{key} must be >= 0 (0 = off), got {value!r}")
-        for key in ("joint_dropout", "image_hold"):
-            if getattr(self, key) > 1:
-                raise ValueError(f"augment.{key} is a probability in [0, 1], got "
-                                 f"{getattr(self, key)!r}")
-        for key in ("joint_hold_steps", "image_hold_steps", "tail_hold_steps"):
-            value = getattr(self, key)
-            if float(value) != int(value):
-                raise ValueError(f"augment.{key} counts steps (an integer), got {value!r}")
-            object.__setattr__(self, key, int(value))  # frozen
-        skip = tuple(str(m) for m in (self.tail_hold_skip or ()))
-        unknown = sorted(set(skip) - set(MOTIONS))
-        if unknown:
-            raise ValueError(f"augment.tail_hold_skip: unknown motion(s) {unknown}; valid "
-                             f"motions: {', '.join(MOTIONS)}")
-        object.__setattr__(self, "tail_hold_skip", skip)
-        if self.image_hold > 0 and self.image_hold_steps < 1:
-            raise ValueError(f"augment.image_hold={self.image_hold!r} needs "
-                             "image_hold_steps >= 1 (how many first steps to hold)")
-
-    def _amounts(self) -> dict[str, float]:
-        """The numeric fields (every one but the ``image_hold_at`` and ``tail_hold_skip``
-        choices)."""
-        return {k: v for k, v in asdict(self).items()
-                if k not in ("image_hold_at", "tail_hold_skip")}
-
-    @property
-    def enabled(self) -> bool:
-        return any(v > 0 for v in self._amounts().values())
 
 
 class EpisodeDataset(TorchDataset):
@@ -341,12 +250,7 @@ def repeat_motions(episodes: Sequence[Episode], repeat: Mapping[str, int]) -> li
     once; motions not named once). Why: two of the three motions start by fetching the tool, so
     the start of picking is the minority choice; repeating its episodes balances what the model
     sees at the neutral pose without new demonstrations."""
-    for motion, k in repeat.items():
-        if motion not in MOTIONS:
-            raise ValueError(f"motion_repeat: unknown motion {motion!r}; valid motions: "
-                             f"{', '.join(MOTIONS)}")
-        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-            raise ValueError(f"motion_repeat.{motion} must be a whole number >= 1, got {k!r}")
+    check_motion_repeat(repeat)
     return [ep for ep in episodes for _ in range(repeat.get(ep.motion, 1))]
 
 
@@ -406,6 +310,19 @@ class DemoDataModule(L.LightningDataModule):
         self._normalizer: Normalizer | None = None
         self.train_set: EpisodeDataset | None = None
         self.val_set: EpisodeDataset | None = None
+
+
+    @classmethod
+    def from_config(cls, data: DataConfig | Mapping[str, Any], tbptt_steps: int = 0,
+                    shuffle: bool = True) -> DemoDataModule:
+        """The data module of a :class:`~dava_core.data.config.DataConfig` (or a dict / an
+        OmegaConf node of its fields, e.g. the Hydra ``cfg.data``); ``tbptt_steps`` is the
+        trainer's (``trainer.tbptt_steps``)."""
+        c = DataConfig.coerce(data)
+        return cls(c.path, batch_size=c.batch_size, joint_range=c.joint_range,
+                   augment=c.augment, num_workers=c.num_workers, shuffle=shuffle,
+                   bucket_by_length=c.bucket_by_length, motion_repeat=asdict(c.motion_repeat),
+                   tbptt_steps=tbptt_steps)
 
     # ------------------------------------------------------------------ loading
     def setup(self, stage: str | None = None) -> None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,12 +20,14 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
+from dava_core.data.config import DataConfig
 from dava_core.experiments.tracking import (  # noqa: F401  (MEAN_PLAN: dc.MEAN_PLAN, as EXPERT)
     EXPERT,
     MEAN_PLAN,
     REFERENCES,
     repo_root,
 )
+from dava_core.training.config import TrainerConfig
 
 CONF_MODULE = "dava_core.conf"
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
@@ -65,135 +69,6 @@ PRESETS: tuple[str, ...] = ("smoke", "quick", "cpu", "paper")
 
 class ConfigError(ValueError):
     """A config that must not reach training; the message names the key and the fix."""
-
-
-@dataclass
-class AugmentSettings:
-    """Training-time augmentation (:class:`dava_core.data.datamodule.AugmentConfig`); 0 = off."""
-
-    brightness: float = 0.0  # max shift of a sequence's pixels ([0, 1] units)
-    contrast: float = 0.0  # max relative contrast change
-    image_noise: float = 0.0  # per-pixel Gaussian std
-    joint_noise: float = 0.0  # Gaussian std on the input joints (normalised units)
-    joint_dropout: float = 0.0  # P(a sequence's input joints are held at its first frame)
-    joint_hold_steps: int = 0  # 0: held for the whole sequence; k: for its first 1..k steps
-    image_hold: float = 0.0  # P(a sequence's images are held at its first frame, first steps)
-    image_hold_steps: int = 0  # k: the images held over the first 1..k steps
-    image_hold_at: str = "start"  # start: the first frame only; stages: every start from neutral
-    tail_hold_steps: int = 0  # each sequence continued this many steps at its final rest
-    # motions whose sequences get no tail hold (dragging: a consecutive episode picks on from
-    # the state a dragging one ends in)
-    tail_hold_skip: list[str] = field(default_factory=list)
-
-
-@dataclass
-class MotionRepeatSettings:
-    """Times per epoch each training episode of a motion is taken
-    (:func:`dava_core.data.datamodule.repeat_motions`)."""
-
-    picking: int = 1
-    dragging: int = 1
-    consecutive: int = 1
-
-
-@dataclass
-class DataConfig:
-    """The demonstration dataset and how batches are drawn from it."""
-
-    name: str = "tooluse"
-    path: str = MISSING  # data/<name>.h5 under paths.data_dir
-    image_height: int = 64
-    image_width: int = 64
-    batch_size: int = 5
-    num_workers: int = 0
-    max_train_episodes: int | None = None  # None: all
-    bucket_by_length: bool = False  # batches of equal-length episodes (no padding compute)
-    # > 0: every model's input frame minus the mean training frame, times this gain
-    # (dava_core.models.frame); 0: frames as they are, in [0, 1]
-    frame_gain: float = 0.0
-    # each training episode of a motion k times per epoch (quick: picking 2)
-    motion_repeat: MotionRepeatSettings = field(default_factory=MotionRepeatSettings)
-    augment: AugmentSettings = field(default_factory=AugmentSettings)
-
-
-@dataclass
-class ModelConfig:
-    """Hyperparameters of one model: the union of the keys the registered modules take, under
-    the modules' own field names, so ``cfg.model`` flows straight into
-    :func:`dava_core.models.registry.build_module` (see :func:`module_kwargs`).
-
-    ``null`` means "the module's default". Which keys a model takes, and which of them are
-    network (``model=``) or loss (``loss=``) keys, is read from the module's own config
-    dataclasses (:func:`config_classes`); a key set for a model that does not take it is an
-    error. ``query``/``predictor`` are set for the Active/Passive x Layered/Single family and
-    null for the two existing models and the expert.
-    """
-
-    name: str = MISSING
-    query: str | None = None  # active | passive
-    predictor: str | None = None  # layered | single
-    # -- the attention family: dava_core.models.model.ModelConfig
-    heads: int | None = None  # N (FCN Attention: keypoints)
-    q_dim: int | None = None
-    v_dim: int | None = None
-    fcn_hidden: list[int] | None = None  # FCN filters before the last layer (q_dim x heads)
-    kernel: int | None = None
-    stride: int | None = None  # also Vanilla FCN
-    query_hidden: list[int] | None = None  # Active query MLP, then q_dim x heads
-    modal_hidden: int | None = None
-    shared_hidden: int | None = None
-    shared_input: str | None = None  # previous | current
-    single_hidden: int | None = None
-    attention_temperature: float | None = None  # softmax(K.Q / tau)
-    attention_normalize: bool | None = None  # cosine logits: K and Q L2-normalised first
-    query_init_std: float | None = None
-    query_norm: float | None = None  # every head's query rescaled to this L2 norm
-    fcn_padding: str | None = None  # zeros | replicate
-    joint_residual: bool | None = None  # the readout predicts command - input joints
-    value_activation: str | None = None  # FCN2's last layer: linear | tanh
-    # -- every model: the next commands too, and their temporal ensemble in the closed loop
-    # (dava_core.models.chunking; 1 = one command per step, as printed)
-    action_chunk: int | None = None
-    chunk_decay: float | None = None
-    # -- the existing models: dava_baselines VanillaFCNConfig / FCNAttentionConfig
-    conv_filters: list[int] | None = None
-    kernel_size: int | None = None
-    strides: list[int] | None = None
-    feat_dim: int | None = None
-    rnn_units: int | None = None
-    temperature: float | None = None
-    heatmap_size: float | None = None
-    # -- losses: dava_core.models.loss.LossConfig, dava_baselines.loss.*LossConfig
-    alpha_feat: float | None = None
-    alpha_coord: float | None = None
-    alpha_joint: float | None = None
-    alpha_image: float | None = None
-    stop_target_grad: bool | None = None
-    neutral_weight: float | None = None
-
-
-@dataclass
-class TrainerConfig:
-    """Optimisation and the Lightning Trainer."""
-
-    max_epochs: int = 15000
-    lr: float = 0.001
-    lr_schedule: str = "constant"  # constant | cosine (per epoch, to lr * lr_min_ratio)
-    lr_min_ratio: float = 0.01
-    attention_lr_scale: float = 1.0  # x lr for keys + queries (models with attention_parameters)
-    optimizer: str = "adam"
-    gradient_clip_val: float | None = None
-    # > 0: truncated BPTT, every training batch cut into windows of this many steps, one update
-    # each, the recurrent state carried across (dava_core.data.windows); 0: whole sequences
-    tbptt_steps: int = 0
-    accelerator: str = "auto"
-    devices: int = 1
-    precision: str = "32-true"  # auto: bf16-mixed where native, else 32-true (resolved at start)
-    deterministic: bool = True
-    val_every_n_epochs: int = 10
-    checkpoint_every_n_epochs: int = 50
-    log_every_n_epochs: int = 1
-    progress_bar: bool | None = None  # None: a progress bar only on an interactive terminal
 
 
 @dataclass
@@ -251,7 +126,9 @@ class DavaConfig:
     """The whole resolved configuration of one ``dava-train`` job."""
 
     data: DataConfig = field(default_factory=DataConfig)
-    model: ModelConfig = field(default_factory=ModelConfig)
+    # the model's own keys: typed by its node in group model_schema (model_schema()), which
+    # conf/config.yaml puts under the model's yaml
+    model: Any = field(default_factory=lambda: {"name": MISSING})
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
@@ -281,21 +158,76 @@ def register() -> None:
                                     replace=True)
 
 
+MODEL_SCHEMA_GROUP = "model_schema"
+
+
+def model_schema(name: str) -> type:
+    """The typed keys of model ``name`` as one dataclass for Hydra: ``name`` and every field of
+    its network and loss config classes (:func:`dava_core.models.registry.config_classes`) at
+    the model's defaults. Stored as ``model_schema/<name>`` and put under ``model`` before the
+    model's yaml (conf/config.yaml), so OmegaConf type-checks ``model.*`` and an override of a
+    key the model does not have is an error naming it. Choices that OmegaConf cannot type
+    (``Literal``) are typed ``str`` here and checked by the model's own config class."""
+    from dava_core.models.registry import config_classes as registered
+    from dava_core.models.registry import model_defaults
+
+    fields_: list[tuple[str, Any, Any]] = [("name", str, dataclasses.field(default=name))]
+    try:
+        classes = () if name in REFERENCES else registered(name)
+    except ValueError:  # a model that declares no config classes takes no keys
+        classes = ()
+    if classes:
+        defaults = model_defaults(name)
+        seen = {"name"}
+        for cls in classes:
+            hints = typing.get_type_hints(cls)
+            for f in dataclasses.fields(cls):
+                if f.name in seen:
+                    continue
+                seen.add(f.name)
+                value = defaults[f.name]
+                if isinstance(value, (list, tuple)):
+                    default = dataclasses.field(default_factory=lambda v=value: list(v))
+                else:
+                    default = dataclasses.field(default=value)
+                fields_.append((f.name, _omegaconf_type(hints[f.name]), default))
+    cls_name = "".join(p.capitalize() for p in name.split("_")) + "Keys"
+    return dataclasses.make_dataclass(cls_name, fields_)
+
+
+def _omegaconf_type(hint: Any) -> Any:
+    """``hint`` as OmegaConf types it: ``Literal`` -> ``str``, ``tuple[int, ...]`` ->
+    ``list[int]``, ``X | None`` -> ``Optional[X]``."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Literal:
+        return str
+    if origin is tuple:
+        return list[args[0]] if args else list  # type: ignore[valid-type]
+    if origin in (typing.Union, types.UnionType) and type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        # typing.Optional, not X | None: OmegaConf reads the typing form
+        return typing.Optional[_omegaconf_type(rest[0])] if len(rest) == 1 else Any  # noqa: UP045
+    return hint
+
+
 def register_model_configs() -> None:
-    """A ``model=<name>`` option for every registered model that has no
-    ``conf/model/<name>.yaml``: ``{name: <name>}``, every other key the module's default. So a
-    model registered by a package of its own (``register_model``, or an entry point in group
-    ``dava.models``) trains with ``dava-train model=<name>`` without a file here. Called before
-    composing (the Hydra app, the tuner)."""
+    """The model group's nodes for every registered model and the references:
+    ``model_schema/<name>`` (:func:`model_schema`, the typed keys), and ``model/<name>`` =
+    ``{name: <name>}`` where the model has no ``conf/model/<name>.yaml``. So a model
+    registered by a package of its own (``register_model``, or an entry point in group
+    ``dava.models``) trains with ``dava-train model=<name> model.<key>=...`` without a file here.
+    Called before composing (the Hydra app, the tuner)."""
     from dava_core.models.registry import available_models
 
     store = ConfigStore.instance()
-    for name in available_models():
+    for name in (*available_models(), *REFERENCES):
+        store.store(group=MODEL_SCHEMA_GROUP, name=name, node=model_schema(name))
         if not (CONF_DIR / "model" / f"{name}.yaml").is_file():
             store.store(group="model", name=name, node={"name": name})
 
 
 register()
+register_model_configs()
 
 
 def sweeps_dir() -> Path:
@@ -321,55 +253,26 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     if m.name not in known:
         raise ConfigError(f"unknown model {m.name!r}; valid models: {', '.join(known)}")
     query, predictor = family_variant(m.name)
-    if (m.query, m.predictor) != (query, predictor):
+    if (m.get("query"), m.get("predictor")) != (query, predictor):
         raise ConfigError(f"model {m.name!r} needs query={query} predictor={predictor}, got "
-                          f"query={m.query} predictor={m.predictor}; use model={m.name} "
-                          "without overriding them")
+                          f"query={m.get('query')} predictor={m.get('predictor')}; use "
+                          f"model={m.name} without overriding them")
     if cfg.preset not in PRESETS:
         raise ConfigError(f"unknown preset {cfg.preset!r}; valid presets: {', '.join(PRESETS)}")
-    t = cfg.trainer
-    if t.max_epochs is None or t.max_epochs < 1:
-        raise ConfigError(f"trainer.max_epochs must be a positive number of epochs, "
-                          f"got {t.max_epochs}")
-    _positive(t.lr, "trainer.lr")
-    if t.lr_schedule not in ("constant", "cosine"):
-        raise ConfigError(f"trainer.lr_schedule={t.lr_schedule!r}: use constant or cosine")
-    if not 0.0 <= t.lr_min_ratio <= 1.0:
-        raise ConfigError(f"trainer.lr_min_ratio must be in [0, 1], got {t.lr_min_ratio}")
-    _positive(t.attention_lr_scale, "trainer.attention_lr_scale")
+    # each section's own checks (training.config, data.config), their messages named as the
+    # Hydra keys
+    for section, cls in (("trainer", TrainerConfig), ("data", DataConfig)):
+        try:
+            cls.coerce(cfg[section])
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{section}.{exc}") from None
     from dava_core.data.windows import check_tbptt
 
-    try:  # the data module's own check, its message naming the Hydra keys
-        check_tbptt(t.get("tbptt_steps", 0), bool(cfg.data.bucket_by_length),
+    try:  # the data module's check across the two sections
+        check_tbptt(cfg.trainer.tbptt_steps, bool(cfg.data.bucket_by_length),
                     "trainer.tbptt_steps", "data.bucket_by_length")
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    _positive(cfg.data.batch_size, "data.batch_size")
-    if not float(cfg.data.get("frame_gain", 0.0)) >= 0:
-        raise ConfigError(f"data.frame_gain must be >= 0 (0 = frames as they are), got "
-                          f"{cfg.data.frame_gain}")
-    # the data module's own checks, their messages named as the Hydra keys (data.augment.*,
-    # data.motion_repeat.*)
-    from dava_core.data.datamodule import AugmentConfig, repeat_motions
-
-    try:
-        AugmentConfig(**dict(cfg.data.augment))
-        repeat_motions([], dict(cfg.data.motion_repeat))
-    except ValueError as exc:
-        raise ConfigError(f"data.{exc}") from None
-    _positive(t.val_every_n_epochs, "trainer.val_every_n_epochs")
-    _positive(t.checkpoint_every_n_epochs, "trainer.checkpoint_every_n_epochs")
-    if t.gradient_clip_val is not None:
-        _positive(t.gradient_clip_val, "trainer.gradient_clip_val")
-    for key in ("heads", "q_dim", "v_dim", "kernel", "stride", "modal_hidden", "shared_hidden",
-                "single_hidden", "attention_temperature", "query_norm",
-                "kernel_size", "feat_dim", "rnn_units", "temperature",
-                "heatmap_size"):
-        if getattr(m, key) is not None:
-            _positive(getattr(m, key), f"model.{key}")
-    for key in ("alpha_feat", "alpha_coord", "alpha_joint", "alpha_image", "neutral_weight"):
-        if getattr(m, key) is not None:
-            _positive(getattr(m, key), f"model.{key}", allow_zero=True)
     module_kwargs(m)  # every key set applies to this model and its config accepts the values
     unknown = sorted(set(cfg.eval.motions) - {"picking", "dragging", "consecutive"})
     if unknown:
@@ -383,12 +286,6 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     _positive(cfg.eval.curve_trials_per_motion, "eval.curve_trials_per_motion")
     _positive(cfg.eval.attention_probe_every_n_epochs, "eval.attention_probe_every_n_epochs",
               allow_zero=True)
-    from dava_core.training.precision import PRECISIONS
-
-    if str(cfg.trainer.precision) not in PRECISIONS:
-        raise ConfigError(f"trainer.precision={cfg.trainer.precision!r}: valid: "
-                          f"{', '.join(PRECISIONS)} (auto: bf16 autocast where the hardware has "
-                          "it natively, else fp32)")
     if not 0.0 <= float(cfg.eval.joint_feedback) <= 1.0:
         raise ConfigError(f"eval.joint_feedback={cfg.eval.joint_feedback}: must be in [0, 1] "
                           "(1 = the measured joints, as in training)")
@@ -419,66 +316,37 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
                           "create it with `make collect` or point data.path at it")
 
 
-_FAMILY_CONFIGS = ("dava_core.models.model:ModelConfig", "dava_core.models.loss:LossConfig")
-
-
 def config_classes(name: str) -> tuple[type, type] | None:
-    """The (network, loss) config dataclasses behind model ``name``'s ``model=`` and
-    ``loss=`` dicts; None for the reference cells (no keys)."""
+    """The (network, loss) config dataclasses behind model ``name``'s keys
+    (:func:`dava_core.models.registry.config_classes`); None for the reference cells."""
     if name in REFERENCES:
         return None
-    if family_variant(name)[0] is not None:  # the attention family: one module
-        import importlib
-
-        out = []
-        for spec in _FAMILY_CONFIGS:
-            mod, _, attr = spec.partition(":")
-            out.append(getattr(importlib.import_module(mod), attr))
-        return out[0], out[1]
-    from dava_core.models.registry import get_builder
+    from dava_core.models.registry import config_classes as registered
 
     try:
-        builder = get_builder(name)
+        return registered(name)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    mcls, lcls = (getattr(builder, "model_config_cls", None),
-                  getattr(builder, "loss_config_cls", None))
-    if mcls is None or lcls is None:
-        raise ConfigError(f"model {name!r} ({builder!r}) declares no model_config_cls / "
-                          "loss_config_cls, so its model.* keys cannot be checked")
-    return mcls, lcls
 
 
 def module_kwargs(m: Any) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``cfg.model`` -> the ``(model, loss)`` dicts for :func:`build_module`: the keys set
-    (not null), each sent to the config dataclass that has it, both checked by that class's
-    ``from_dict`` (unknown keys, value checks). Raises :class:`ConfigError`."""
+    """``cfg.model`` -> the ``(model, loss)`` dicts for :func:`build_module`
+    (:func:`dava_core.models.registry.split_model_keys`: the keys set, not null, each checked
+    by the config class that has it). Raises :class:`ConfigError`."""
     name = str(m.name)
     container = OmegaConf.to_container(m, resolve=True) if OmegaConf.is_config(m) else dict(m)
     assert isinstance(container, dict)
-    given: dict[str, Any] = {str(k): v for k, v in container.items()
-                             if k != "name" and v is not None}
-    classes = config_classes(name)
-    if classes is None:
+    if name in REFERENCES:
+        given = sorted(k for k, v in container.items() if k != "name" and v is not None)
         if given:
-            raise ConfigError(f"model {name!r} takes no model.* keys, got "
-                              f"{', '.join(sorted(given))}")
+            raise ConfigError(f"model {name!r} takes no model.* keys, got {', '.join(given)}")
         return {}, {}
-    mcls, lcls = classes
-    mkeys = {f.name for f in dataclasses.fields(mcls)}
-    lkeys = {f.name for f in dataclasses.fields(lcls)}
-    stray = sorted(set(given) - mkeys - lkeys)
-    if stray:
-        raise ConfigError(f"model.{stray[0]} does not apply to model {name!r}; its keys: "
-                          f"{', '.join(sorted(mkeys | lkeys))}")
-    model = {k: v for k, v in given.items() if k in mkeys}
-    loss = {k: v for k, v in given.items() if k in lkeys}
-    for cls, d in ((mcls, model), (lcls, loss)):
-        try:
-            cls.from_dict(d)  # type: ignore[attr-defined]
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"model {name!r}: {exc}") from None
-    return model, loss
+    from dava_core.models.registry import split_model_keys
+
+    try:
+        return split_model_keys(name, container)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def resolve_runtime(cfg: Any) -> None:

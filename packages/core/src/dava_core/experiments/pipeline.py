@@ -20,30 +20,11 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
                     ) -> tuple[Path, Any]:
     """Train ``cfg.model`` on ``cfg.data`` with ``cfg.trainer``; checkpoints under
     ``out_dir/checkpoints``. Returns (path of the last checkpoint, the Lightning trainer)."""
-    from dava_core.training.precision import resolve_precision
     from dava_core.training.train import fit_model
 
-    model, loss = dc.module_kwargs(cfg.model)
-    t = cfg.trainer
     callbacks = [*callbacks, *success_curve_callbacks(cfg), *attention_probe_callbacks(cfg)]
-    return fit_model(
-        cfg.model.name, cfg.data.path, out_dir, int(t.max_epochs), int(cfg.seed),
-        model=model, loss=loss, lr=float(t.lr), lr_schedule=str(t.lr_schedule),
-        lr_min_ratio=float(t.lr_min_ratio), attention_lr_scale=float(t.attention_lr_scale),
-        batch_size=int(cfg.data.batch_size),
-        frame_gain=float(cfg.data.get("frame_gain", 0.0) or 0.0),
-        augment=dict(cfg.data.augment),
-        bucket_by_length=bool(cfg.data.bucket_by_length),
-        motion_repeat={str(k): int(v) for k, v in dict(cfg.data.motion_repeat).items()},
-        gradient_clip_val=t.gradient_clip_val, tbptt_steps=int(t.get("tbptt_steps", 0) or 0),
-        checkpoint_every_n_epochs=int(t.checkpoint_every_n_epochs),
-        val_every_n_epochs=int(t.val_every_n_epochs), accelerator=str(t.accelerator),
-        devices=int(t.devices), logger=logger, callbacks=list(callbacks),
-        progress_bar=progress_bar,
-        trainer_kwargs={"deterministic": bool(t.deterministic),
-                        "precision": resolve_precision(str(t.precision), str(t.accelerator))},
-        ckpt_path=ckpt_path,
-    )
+    return fit_model(cfg.model, cfg.data, cfg.trainer, out_dir, int(cfg.seed), logger=logger,
+                     callbacks=callbacks, progress_bar=progress_bar, ckpt_path=ckpt_path)
 
 
 def attention_probe_callbacks(cfg: Any) -> list[Any]:

@@ -47,6 +47,10 @@ def _variant_builder(variant: str) -> Any:
         full = ModelConfig.from_dict({**base.to_dict(), **model}).to_dict()
         return VisuomotorAttentionModule(model=full, **kwargs)
 
+    build.model_config_cls = ModelConfig  # type: ignore[attr-defined]  (registry.config_classes)
+    build.loss_config_cls = LossConfig  # type: ignore[attr-defined]
+    # the name fixes these two (registry.model_defaults)
+    build.model_defaults = {"query": base.query, "predictor": base.predictor}  # type: ignore[attr-defined]
     build.__name__ = f"build_{variant}"
     build.__qualname__ = build.__name__
     return build

@@ -59,6 +59,22 @@ LR_SCHEDULES = ("constant", "cosine")
 _META_KEY = "dava"
 
 
+def check_optimiser(lr: Any, lr_schedule: Any, lr_min_ratio: Any,
+                    attention_lr_scale: Any) -> None:
+    """The one check of the optimiser settings (this module's, and ``trainer.*`` in the Hydra
+    config through :class:`dava_core.training.config.TrainerConfig`); ``ValueError`` naming the
+    key."""
+    if isinstance(lr, bool) or not float(lr) > 0:
+        raise ValueError(f"lr must be > 0, got {lr}")
+    if lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, "
+                         f"got {lr_schedule!r}")
+    if not 0.0 <= float(lr_min_ratio) <= 1.0:
+        raise ValueError(f"lr_min_ratio must be in [0, 1], got {lr_min_ratio}")
+    if not float(attention_lr_scale) > 0:
+        raise ValueError(f"attention_lr_scale must be > 0, got {attention_lr_scale}")
+
+
 def _detached(state: Any) -> Any:
     """A recurrent state (a tensor, or tuples / lists of them) cut from its graph."""
     if isinstance(state, Tensor):
@@ -88,13 +104,7 @@ class SequenceLightningModule(L.LightningModule):
         super().__init__()
         if not float(frame_gain) >= 0:
             raise ValueError(f"frame_gain must be >= 0 (0 = frames as they are), got {frame_gain}")
-        if not float(attention_lr_scale) > 0:
-            raise ValueError(f"attention_lr_scale must be > 0, got {attention_lr_scale}")
-        if lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, "
-                             f"got {lr_schedule!r}")
-        if not 0.0 <= float(lr_min_ratio) <= 1.0:
-            raise ValueError(f"lr_min_ratio must be in [0, 1], got {lr_min_ratio}")
+        check_optimiser(lr, lr_schedule, lr_min_ratio, attention_lr_scale)
         self.save_hyperparameters({
             "model_name": str(model_name),
             "joint_dim": int(joint_dim),

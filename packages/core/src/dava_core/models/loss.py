@@ -30,7 +30,7 @@ from torch import Tensor
 
 from dava_core.models.chunking import joint_loss
 from dava_core.models.masked import masked_mse, next_step_mask
-from dava_core.models.plain_config import PlainConfig
+from dava_core.models.plain_config import PlainConfig, check_signs
 
 __all__ = ["LossConfig", "bidirectional_loss", "masked_mse", "next_step_mask"]
 
@@ -44,6 +44,10 @@ class LossConfig(PlainConfig):
     alpha_joint: float = 0.9
     stop_target_grad: bool = False
     neutral_weight: float = 0.0  # off by default; the paper gives no weight
+
+    def __post_init__(self) -> None:
+        check_signs(self, non_negative=("alpha_feat", "alpha_coord", "alpha_joint",
+                                        "neutral_weight"))
 
 
 def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tensor,

@@ -37,7 +37,7 @@ from dava_core.models.chunking import check_chunk, split_joint
 from dava_core.models.encoder import FCN
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
-from dava_core.models.plain_config import PlainConfig
+from dava_core.models.plain_config import PlainConfig, check_signs
 from dava_core.models.predictor import LayeredPredictor, SinglePredictor, State
 from dava_core.models.query import ActiveQuery, PassiveQuery
 
@@ -92,6 +92,8 @@ class ModelConfig(PlainConfig):
     chunk_decay: float = 0.01
 
     def __post_init__(self) -> None:
+        check_signs(self, positive=("heads", "q_dim", "v_dim", "kernel", "stride",
+                                    "modal_hidden", "shared_hidden", "single_hidden"))
         if self.query not in ("active", "passive"):
             raise ValueError(f"query must be 'active' or 'passive', got {self.query!r}")
         if self.predictor not in ("layered", "single"):

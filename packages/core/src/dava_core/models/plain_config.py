@@ -38,3 +38,17 @@ class PlainConfig:
         """Plain types (lists, not tuples)."""
         return {k: list(v) if isinstance(v, tuple) else v
                 for k, v in asdict(self).items()}  # type: ignore[call-overload]
+
+
+def check_signs(cfg: Any, positive: tuple[str, ...] = (),
+                non_negative: tuple[str, ...] = ()) -> None:
+    """``ValueError`` naming the first of ``cfg``'s fields in ``positive`` that is not > 0, or
+    in ``non_negative`` that is < 0 (a config's ``__post_init__`` calls this)."""
+    for key in positive:
+        value = getattr(cfg, key)
+        if value is not None and not value > 0:
+            raise ValueError(f"{key} must be > 0, got {value}")
+    for key in non_negative:
+        value = getattr(cfg, key)
+        if value is not None and not value >= 0:
+            raise ValueError(f"{key} must be >= 0, got {value}")

@@ -6,7 +6,9 @@ attention-roles report's models all come from it.
 
 ``build_module(name, **cfg)`` calls ``builder(model_name=name, **cfg)`` with the base's
 constructor arguments (``joint_dim``, ``model``, ``loss``, ``lr``, ``normalizer``,
-``image_size``); a class is a valid builder. Models register on import: the core family from
+``image_size``); a class is a valid builder. A builder names its config dataclasses as
+``model_config_cls`` / ``loss_config_cls`` (:func:`config_classes`): they are the model's
+typed keys, in the Hydra ``model`` group too. Models register on import: the core family from
 ``dava_core.models.family``, the baselines from ``dava_baselines`` (imported lazily if installed),
 and any package declaring an entry point in group ``dava.models`` (loading it must register).
 """
@@ -16,8 +18,8 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import warnings
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -124,6 +126,53 @@ def get_builder(name: str) -> Builder:
             msg += f" (plugins that failed to import: {_PLUGIN_ERRORS})"
         raise ValueError(msg)
     return _REGISTRY[name]
+
+
+def config_classes(name: str) -> tuple[type, type]:
+    """The (network, loss) config dataclasses of model ``name``: its builder's
+    ``model_config_cls`` / ``loss_config_cls`` (``ValueError`` if unknown or undeclared)."""
+    builder = get_builder(name)
+    mcls, lcls = (getattr(builder, "model_config_cls", None),
+                  getattr(builder, "loss_config_cls", None))
+    if mcls is None or lcls is None:
+        raise ValueError(f"model {name!r} ({builder!r}) declares no model_config_cls / "
+                         "loss_config_cls, so its keys cannot be checked; give the builder "
+                         "both (docs/adding-a-model.md)")
+    return mcls, lcls
+
+
+def split_model_keys(name: str, keys: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``{key: value}`` of model ``name`` (one flat dict, as in the Hydra ``model`` group) ->
+    the ``(model, loss)`` dicts :func:`build_module` takes, each key sent to the config class
+    that has it and both checked by that class (unknown keys, value checks). Null values mean
+    "the default" and are dropped. ``ValueError`` names the first bad key."""
+    mcls, lcls = config_classes(name)
+    given = {str(k): v for k, v in keys.items() if k != "name" and v is not None}
+    mkeys = {f.name for f in fields(mcls)}
+    lkeys = {f.name for f in fields(lcls)}
+    stray = sorted(set(given) - mkeys - lkeys)
+    if stray:
+        raise ValueError(f"model.{stray[0]} does not apply to model {name!r}; its keys: "
+                         f"{', '.join(sorted(mkeys | lkeys))}")
+    model = {k: v for k, v in given.items() if k in mkeys}
+    loss = {k: v for k, v in given.items() if k in lkeys}
+    for cls, d in ((mcls, model), (lcls, loss)):
+        try:
+            cls.from_dict(d)  # type: ignore[attr-defined]
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"model.{exc} (model {name!r})") from None
+    return model, loss
+
+
+def model_defaults(name: str) -> dict[str, Any]:
+    """Every key of model ``name`` at its default (the builder's ``model_defaults`` first,
+    e.g. a variant's fixed query/predictor, then the config classes' own)."""
+    builder = get_builder(name)
+    out: dict[str, Any] = {}
+    for cls in config_classes(name):
+        out.update(cls.from_dict({}).to_dict())  # type: ignore[attr-defined]
+    out.update(getattr(builder, "model_defaults", {}) or {})
+    return out
 
 
 def build_module(name: str, **cfg: Any) -> SequenceLightningModule:

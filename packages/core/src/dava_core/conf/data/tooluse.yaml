@@ -5,7 +5,6 @@ image_height: 64
 image_width: 64
 batch_size: 5
 num_workers: 0
-max_train_episodes: null
 motion_repeat:         # each training episode of a motion k times per epoch (1 = once)
   picking: 1
   dragging: 1

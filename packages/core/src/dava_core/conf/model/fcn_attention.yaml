@@ -2,8 +2,6 @@
 # image and joints. Keys = the fields of dava_baselines FCNAttentionConfig (model=) and
 # AttentionLossConfig (loss=). heads = number of keypoints.
 name: fcn_attention
-query: null
-predictor: null
 conv_filters: [16, 32]   # hidden channels of the key and feature FCNs
 kernel_size: 3
 strides: [2, 1, 1]       # one per conv layer, then the keypoint layer

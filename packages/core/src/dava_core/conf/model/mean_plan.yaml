@@ -2,5 +2,3 @@
 # command sequence of data.path, replayed open loop; told the motion, sees no image and no joint.
 # A cell that only evaluates (no training): a model counts as seeing only where it beats it.
 name: mean_plan
-query: null
-predictor: null

@@ -1,8 +1,6 @@
 # Vanilla FCN (Ito; Saito): conv encoder over the whole image, LSTM, future image + joints.
 # Keys = the fields of dava_baselines VanillaFCNConfig (model=) and VanillaLossConfig (loss=).
 name: vanilla_fcn
-query: null
-predictor: null
 conv_filters: [32, 32, 16]   # stride-2 convs; the last is the flattened map's depth
 kernel_size: 3
 stride: 2

@@ -4,7 +4,6 @@ lr: 0.001
 lr_schedule: constant   # constant | cosine (annealed per epoch to lr * lr_min_ratio)
 lr_min_ratio: 0.01
 attention_lr_scale: 1.0  # x lr for what decides where the heads look (keys, queries; docs/notebook/recipe-search.md)
-optimizer: adam
 gradient_clip_val: null
 tbptt_steps: 0          # > 0: truncated BPTT, batches cut into windows of this many steps (data/windows.py)
 accelerator: auto
@@ -13,4 +12,3 @@ precision: 32-true      # bf16-mixed: autocast; auto: bf16 where native (AMX-bf1
 deterministic: true
 val_every_n_epochs: 10
 checkpoint_every_n_epochs: 50
-log_every_n_epochs: 1
