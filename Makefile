@@ -16,13 +16,15 @@ export PYOPENGL_PLATFORM ?= egl
 PACKAGES := packages/sim packages/core packages/baselines
 INSTALL_INPUTS := constraints.txt pyproject.toml $(addsuffix /pyproject.toml,$(PACKAGES))
 
-.PHONY: help install table smoke analysis test test-full collect lint bench ui tune-ui clean
+.PHONY: help install table table-slurm table-slurm-local smoke analysis test test-full collect lint bench ui tune-ui clean
 
 # Plain `make`: what each target does.
 help:
 	@echo "dava: make <target>"
 	@echo "  table        Table I: collect, train the six models + expert + blind reference, report"
 	@echo "               (TABLE_PRESET=smoke: about a minute; SEEDS=0,1,2 for a committed table)"
+	@echo "  table-slurm  Table I as SLURM jobs (MLFLOW_TRACKING_URI=<server>, SLURM_OVERRIDES=partition...)"
+	@echo "  table-slurm-local  the same on a one-node cluster and MLflow server started here"
 	@echo "  smoke        the whole chain on a tiny dataset in about a minute (numbers meaningless)"
 	@echo "  analysis     Table II, the LSTM-state PCA and the generalisation tests of the last table"
 	@echo "  test         the fast tier of the tests (a few minutes; skips those marked slow)"
@@ -84,6 +86,40 @@ table: install
 	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \
 	echo "dava: compare the runs in the MLflow UI: make ui  (then open http://127.0.0.1:$${DAVA_UI_PORT:-5000}, experiment $(TABLE_EXPERIMENT))"; \
 	exit $$status
+
+# Table I as SLURM jobs through submitit (sweeps/table1_slurm.yaml), every job tracked in one MLflow
+# server that all nodes reach:
+#   make table-slurm MLFLOW_TRACKING_URI=http://<host>:5000 \
+#       SLURM_OVERRIDES="hydra.launcher.partition=gpu hydra.launcher.account=mylab" SEEDS=0,1,2
+SLURM_OVERRIDES ?=
+# CPU jobs of one core on scripts/slurm-local's node (partition local, no GPU)
+SLURM_LOCAL = hydra.launcher.gpus_per_node=null hydra.launcher.cpus_per_task=1 \
+  hydra.launcher.mem_gb=2 hydra.launcher.partition=local hydra.launcher.array_parallelism=2
+table-slurm: install
+	@home="$${DAVA_HOME:-$(CURDIR)}"; \
+	case "$${MLFLOW_TRACKING_URI:-}" in http://*|https://*) ;; *) \
+	  echo "dava: table-slurm needs MLFLOW_TRACKING_URI=http://<host>:<port>, an MLflow server every node reaches (a sqlite file on NFS is unsafe); make table-slurm-local starts one here" >&2; exit 2;; esac; \
+	$(BIN)/dava-collect $(TABLE_COLLECT) --skip-existing --quiet || exit $$?; \
+	$(BIN)/dava-train --multirun --config-dir sweeps --config-name table1_slurm \
+	  experiment=$(TABLE_PRESET) seed=$(SEEDS) $(SLURM_OVERRIDES) $(TABLE_OVERRIDES); status=$$?; \
+	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \
+	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (runs on $$MLFLOW_TRACKING_URI)"; \
+	exit $$status
+
+# The same on this machine: scripts/slurm-local's one-node cluster and an MLflow server on loopback
+# (port DAVA_SLURM_MLFLOW_PORT, default 5055, store mlruns/mlflow.db as `make ui` shows it), both
+# stopped afterwards. TABLE_PRESET=smoke: about 2.5 minutes on 2 cores.
+table-slurm-local: install
+	@home="$${DAVA_HOME:-$(CURDIR)}"; port="$${DAVA_SLURM_MLFLOW_PORT:-5055}"; \
+	scripts/slurm-local install && scripts/slurm-local up || exit $$?; \
+	eval "$$(scripts/slurm-local env)"; mkdir -p "$$home/mlruns/artifacts"; \
+	$(BIN)/mlflow server --host 127.0.0.1 --port "$$port" --workers 1 \
+	  --backend-store-uri "sqlite:///$$home/mlruns/mlflow.db" \
+	  --artifacts-destination "$$home/mlruns/artifacts" > "$$home/mlruns/slurm-server.log" 2>&1 & \
+	server=$$!; trap 'kill $$server 2>/dev/null; scripts/slurm-local down' EXIT; \
+	for i in $$(seq 120); do curl -sf "http://127.0.0.1:$$port/health" >/dev/null && break; sleep 0.5; done; \
+	$(MAKE) --no-print-directory table-slurm MLFLOW_TRACKING_URI="http://127.0.0.1:$$port" \
+	  SLURM_OVERRIDES="$(SLURM_LOCAL) $(SLURM_OVERRIDES)"
 
 # The one-minute chain (collect -> train -> rollouts -> report) on a tiny dataset: the check that
 # everything runs, not a result.

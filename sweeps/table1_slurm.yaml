@@ -21,6 +21,8 @@ hydra:
   searchpath:
     - pkg://dava_core.conf
   launcher:
+    # hydra-submitit-launcher's, with a failed cell's job FAILED in SLURM too
+    _target_: hydra_plugins.dava_slurm_launcher.SlurmLauncher
     timeout_min: 1440
     nodes: 1
     tasks_per_node: 1

@@ -19,6 +19,7 @@ import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressBar
 from lightning.pytorch.loggers import Logger
+from lightning.pytorch.plugins.environments import SLURMEnvironment
 
 from dava_core.data.config import DataConfig, plain_dict
 from dava_core.data.datamodule import DemoDataModule
@@ -86,6 +87,10 @@ def fit_model(
     )
     if not dm.has_val:
         kwargs["limit_val_batches"] = 0
+    if SLURMEnvironment.detect():
+        # submitit requeues a job warned of its time limit (sweeps/table1_slurm.yaml); Lightning's
+        # own requeue on SIGUSR1 would be a second mechanism racing it
+        kwargs["plugins"] = [SLURMEnvironment(auto_requeue=False)]
     kwargs.update(trainer_kwargs or {})
     trainer = L.Trainer(**kwargs)
     with no_uninitialised_fill():
