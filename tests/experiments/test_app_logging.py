@@ -24,3 +24,21 @@ def test_the_advert_is_dropped_and_the_rest_kept(app_handler: bool, monkeypatch)
     lib.info("`Trainer.fit` stopped: `max_epochs=1` reached.")
     lines = out.getvalue().splitlines()
     assert lines == ["`Trainer.fit` stopped: `max_epochs=1` reached."]
+
+
+def test_a_library_console_is_removed_under_an_app_so_each_record_prints_once(
+        monkeypatch) -> None:
+    """submitit (in a SLURM job) logs through a console handler of its own and to the root:
+    under dava-train's handlers each of its records is one line."""
+    root, lib = logging.getLogger(), logging.getLogger("submitit")
+    out = io.StringIO()
+    monkeypatch.setattr(root, "handlers", [logging.StreamHandler(out)])
+    monkeypatch.setattr(lib, "handlers", [logging.StreamHandler(out)])
+    monkeypatch.setattr(lib, "propagate", True)
+    monkeypatch.setattr(lib, "level", logging.INFO)
+    lib.info("Requeued job 11")
+    assert out.getvalue().splitlines() == ["Requeued job 11"] * 2  # as it was
+    out.truncate(0), out.seek(0)
+    tidy_library_logging()
+    lib.info("Requeued job 11")
+    assert out.getvalue().splitlines() == ["Requeued job 11"]
