@@ -130,3 +130,20 @@ def test_fit_model_checks_its_typed_configs_before_any_work(model, data, trainer
         fit_model(model, {"path": str(tmp_path / "absent.h5"), **data},
                   {"max_epochs": 1, **trainer}, out, progress_bar=False)
     assert not out.exists()
+
+
+def test_the_cluster_environment_is_given_not_detected(monkeypatch) -> None:
+    """In a SLURM job Lightning's own requeue is off (submitit requeues); elsewhere the plain
+    environment, so no fit warns about an unused srun where SLURM is installed."""
+    from dava_core.training.train import cluster_environment
+    from lightning.pytorch.plugins.environments import LightningEnvironment, SLURMEnvironment
+
+    for key in ("SLURM_NTASKS", "SLURM_JOB_NAME"):
+        monkeypatch.delenv(key, raising=False)
+    assert type(cluster_environment()) is LightningEnvironment
+    monkeypatch.setenv("SLURM_NTASKS", "1")
+    monkeypatch.setenv("SLURM_JOB_NAME", "train_app")
+    env = cluster_environment()
+    assert isinstance(env, SLURMEnvironment) and env.auto_requeue is False
+    monkeypatch.setenv("SLURM_JOB_NAME", "interactive")  # an salloc shell: not a batch task
+    assert type(cluster_environment()) is LightningEnvironment

@@ -1,12 +1,13 @@
 """One line per message in a ``dava-train`` / ``dava-tune`` log and on the terminal.
 
 Under Hydra the root logger has handlers (the console, the run's log file), and Lightning's
-top-level ``lightning`` logger (and, in a SLURM job, ``submitit``'s) keeps its own console
-handler too, so every such record printed twice (once as ``INFO: ...``, once in Hydra's format). Lightning also logs an advert
-for its cloud logger at every fit, and, with torch >= 2.9, its pytree helper warns about a
-torch API it still uses. None of these is about the run. :func:`tidy_library_logging`
-removes the second console handler, drops the advert from the root's handlers and ignores
-that one deprecation warning (raised inside Lightning, not by this project's code).
+top-level ``lightning`` logger (and, in a SLURM job, ``submitit``'s) keeps its own
+console handler too, so every such record printed twice (once as ``INFO: ...``, once in
+Hydra's format). Lightning also logs an advert for its cloud logger at every fit, and, with
+torch >= 2.9, its pytree helper warns about a torch API it still uses. None of these is
+about the run. :func:`tidy_library_logging` removes the second console handler, drops the
+advert from the root's handlers and ignores that one deprecation warning (raised inside
+Lightning, not by this project's code).
 """
 
 from __future__ import annotations

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,11 @@ import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, RichProgressBar
 from lightning.pytorch.loggers import Logger
-from lightning.pytorch.plugins.environments import SLURMEnvironment
+from lightning.pytorch.plugins.environments import (
+    ClusterEnvironment,
+    LightningEnvironment,
+    SLURMEnvironment,
+)
 
 from dava_core.data.config import DataConfig, plain_dict
 from dava_core.data.datamodule import DemoDataModule
@@ -87,15 +92,33 @@ def fit_model(
     )
     if not dm.has_val:
         kwargs["limit_val_batches"] = 0
-    if SLURMEnvironment.detect():
-        # submitit requeues a job warned of its time limit (sweeps/table1_slurm.yaml); Lightning's
-        # own requeue on SIGUSR1 would be a second mechanism racing it
-        kwargs["plugins"] = [SLURMEnvironment(auto_requeue=False)]
+    kwargs["plugins"] = [cluster_environment()]
     kwargs.update(trainer_kwargs or {})
     trainer = L.Trainer(**kwargs)
-    with no_uninitialised_fill():
+    with no_uninitialised_fill(), warnings.catch_warnings():
+        # Lightning checks for SLURM at every fit and, wherever `srun` is installed but this
+        # process was not started by it, advises multi-process users to start it with srun; a
+        # one-process fit has nothing to change (cluster_environment() says which one is used)
+        warnings.filterwarnings("ignore", message="The `srun` command is available on your system")
         trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
     return Path(ckpt_cb.last_model_path), trainer
+
+
+def in_slurm_job() -> bool:
+    """Whether this process is a task of a SLURM batch job (as Lightning tells, without its
+    warning about an unused ``srun``)."""
+    return bool(os.environ.get("SLURM_NTASKS")) and \
+        os.environ.get("SLURM_JOB_NAME") not in ("bash", "interactive")
+
+
+def cluster_environment() -> ClusterEnvironment:
+    """The Trainer's cluster environment, given rather than detected. In a SLURM job: SLURM's,
+    without Lightning's own requeue on SIGUSR1 (submitit requeues a job warned of its time
+    limit, sweeps/table1_slurm.yaml; two mechanisms would race). Elsewhere: the plain one
+    (Lightning's detection warns on every fit wherever ``srun`` is installed)."""
+    if in_slurm_job():
+        return SLURMEnvironment(auto_requeue=False)
+    return LightningEnvironment()
 
 
 @contextlib.contextmanager
