@@ -194,6 +194,21 @@ def _state(job: str, env: dict[str, str]) -> str:
     return out.strip().splitlines()[0] if out.strip() else ""
 
 
+def _launch(args: list[str], env: dict[str, str], cwd: Path) -> subprocess.Popen[str]:
+    """A sweep started in the background (its stderr kept for the assertions)."""
+    return subprocess.Popen(args, env=env, cwd=cwd, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _assert_the_one_run_finished(client: tr.MlflowClient, experiment: str, run_id: str) -> None:
+    """The experiment's only run is ``run_id``, FINISHED, with each of ONE_CELL's 10 epochs
+    logged once (a resumed run neither lost nor repeated one)."""
+    (run,) = _runs(client, experiment)
+    assert run.info.run_id == run_id and run.info.status == "FINISHED"
+    steps = sorted({m.step for m in client.get_metric_history(run_id, "train/loss")})
+    assert steps == list(range(10))
+
+
 def _show(job: str, env: dict[str, str]) -> str:
     return subprocess.run(["scontrol", "show", "job", job], env=env, capture_output=True,
                           text=True, check=True).stdout
@@ -239,8 +254,7 @@ def test_a_cancelled_job_resumes_when_the_sweep_is_resubmitted(
         cluster: dict[str, str], server: Server, home: Path) -> None:
     env = _env(home, cluster)
     args = _sweep_args(server.uri, *ONE_CELL, experiment="slurm-cancel")
-    proc = subprocess.Popen(args, env=env, cwd=home, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    proc = _launch(args, env, home)
     client = server.client()
     try:
         run_id = _wait_for_epoch(client, "slurm-cancel", proc)
@@ -256,10 +270,7 @@ def test_a_cancelled_job_resumes_when_the_sweep_is_resubmitted(
     assert 0 < epochs_before < 10
     again = _run(args, env, home)
     assert again.returncode == 0, again.stderr[-4000:]
-    (run,) = _runs(client, "slurm-cancel")
-    assert run.info.run_id == run_id and run.info.status == "FINISHED"
-    steps = sorted({m.step for m in client.get_metric_history(run_id, "train/loss")})
-    assert steps == list(range(10))
+    _assert_the_one_run_finished(client, "slurm-cancel", run_id)
 
 
 def test_a_job_signalled_before_its_time_limit_is_requeued_and_resumes(
@@ -271,8 +282,7 @@ def test_a_job_signalled_before_its_time_limit_is_requeued_and_resumes(
     env = _env(home, cluster)
     args = _sweep_args(server.uri, *ONE_CELL, "hydra.launcher.max_num_timeout=2",
                        experiment="slurm-requeue")
-    proc = subprocess.Popen(args, env=env, cwd=home, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    proc = _launch(args, env, home)
     client = server.client()
     try:
         run_id = _wait_for_epoch(client, "slurm-requeue", proc)
@@ -292,10 +302,7 @@ def test_a_job_signalled_before_its_time_limit_is_requeued_and_resumes(
     assert proc.returncode == 0, err[-4000:]
     shown = _show(job, env)
     assert "Restarts=1" in shown and "JobState=COMPLETED" in shown
-    (run,) = _runs(client, "slurm-requeue")
-    assert run.info.run_id == run_id and run.info.status == "FINISHED"
-    steps = sorted({m.step for m in client.get_metric_history(run_id, "train/loss")})
-    assert steps == list(range(10))
+    _assert_the_one_run_finished(client, "slurm-requeue", run_id)
 
 
 def test_two_submissions_of_one_sweep_train_each_cell_once(
@@ -304,8 +311,7 @@ def test_two_submissions_of_one_sweep_train_each_cell_once(
     args = _sweep_args(server.uri, "model=passive_single,expert", "trainer.max_epochs=3",
                        "eval.motions=[picking]", "eval.trials_per_motion=1",
                        experiment="slurm-twice")
-    procs = [subprocess.Popen(args, env=env, cwd=home, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    procs = [_launch(args, env, home) for _ in range(2)]
     errs = [p.communicate(timeout=900)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [e[-2000:] for e in errs]
     runs = _runs(server.client(), "slurm-twice")
@@ -322,8 +328,7 @@ def test_a_job_whose_tracking_server_is_down_fails_with_one_line(
     doomed = Server(tmp_path / "mlflow").start()
     args = _sweep_args(doomed.uri, *ONE_CELL, "+hydra.launcher.additional_parameters.begin=now+20",
                        experiment="slurm-down")
-    proc = subprocess.Popen(args, env=env, cwd=home, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    proc = _launch(args, env, home)
     try:
         deadline = time.monotonic() + 120
         while not _jobs(env):

@@ -70,9 +70,9 @@ class AugmentConfig:
     tail_hold_skip: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        # The one check of these amounts: the Hydra config's validation calls it too (naming
-        # data.augment.*), so `fit_model(augment=...)` callers get the same message instead of
-        # noise with a negative std or a silent no-op.
+        # The one check of these amounts: the Hydra config's validation reaches it through
+        # DataConfig (naming data.augment.*), and fit_model's callers get the same message
+        # instead of noise with a negative std or a silent no-op.
         if self.image_hold_at not in IMAGE_HOLD_AT:
             raise ValueError(f"augment.image_hold_at must be one of {', '.join(IMAGE_HOLD_AT)}, "
                              f"got {self.image_hold_at!r}")

@@ -20,7 +20,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from dava_core.data.config import DataConfig
+from dava_core.data.config import DataConfig, plain_dict
 from dava_core.experiments.tracking import (  # noqa: F401  (MEAN_PLAN: dc.MEAN_PLAN, as EXPERT)
     EXPERT,
     MEAN_PLAN,
@@ -334,8 +334,7 @@ def module_kwargs(m: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     (:func:`dava_core.models.registry.split_model_keys`: the keys set, not null, each checked
     by the config class that has it). Raises :class:`ConfigError`."""
     name = str(m.name)
-    container = OmegaConf.to_container(m, resolve=True) if OmegaConf.is_config(m) else dict(m)
-    assert isinstance(container, dict)
+    container = plain_dict(m)
     if name in REFERENCES:
         given = sorted(k for k, v in container.items() if k != "name" and v is not None)
         if given:
