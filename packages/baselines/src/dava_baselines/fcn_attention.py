@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import torch
 from dava_core.models.chunking import check_chunk, split_joint
+from dava_core.models.encoder import per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
 from dava_core.models.plain_config import PlainConfig
@@ -148,7 +149,8 @@ class FCNAttention(nn.Module):
         """:meth:`forward` from ``state`` (None: the initial state), and the state after the
         last step (a window of a longer sequence: dava_core.data.windows)."""
         b, t = images.shape[:2]
-        coords, maps, feat = self.encode(images.flatten(0, 1))  # all B*T frames at once
+        # all B*T frames at once, a frame repeated in time once
+        coords, maps, feat = per_distinct_frame(self.encode, images)
         x = torch.cat([coords.reshape(b, t, -1), joints], -1)
         h, last = self.rnn(x, self.init_state(b) if state is None else state)
         commands, coord_pred, image_pred = self.decode(h.flatten(0, 1), feat,

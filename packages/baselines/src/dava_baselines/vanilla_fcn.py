@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import torch
 from dava_core.models.chunking import check_chunk, split_joint
+from dava_core.models.encoder import per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
 from dava_core.models.plain_config import PlainConfig
@@ -137,7 +138,7 @@ class VanillaFCN(nn.Module):
         """:meth:`forward` from ``state`` (None: the initial state), and the state after the
         last step (a window of a longer sequence: dava_core.data.windows)."""
         b, t = images.shape[:2]
-        feat = self.encode(images.flatten(0, 1)).reshape(b, t, -1)
+        feat = per_distinct_frame(self.encode, images).reshape(b, t, -1)  # repeats once
         h, last = self.rnn(torch.cat([feat, joints], -1),
                            self.init_state(b) if state is None else state)
         commands, image_pred = self.decode(h.flatten(0, 1), joints.flatten(0, 1))

@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import functools
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import TypeVar
 
 import torch
 from torch import Tensor, nn
+from torch.utils._pytree import tree_map
+
+Out = TypeVar("Out")
 
 # "zeros" lets the FCN detect the image border, so a head can lock onto a fixed corner
 # (constant coordinates); "replicate" gives it no border cue: only image content can be found.
@@ -48,6 +52,30 @@ class FCN(nn.Module):
 
     def forward(self, image: Tensor) -> Tensor:
         return in_conv_layout(self.net, image)
+
+
+def per_distinct_frame(encode: Callable[[Tensor], Out], frames: Tensor) -> Out:
+    """``encode`` over the ``B*T`` frames of ``frames`` (B, T, C, H, W), computed once for each
+    run of identical consecutive frames of a sequence and repeated for the rest of the run.
+
+    ``encode`` maps ``(M, C, H, W)`` to a tensor (or a tuple / dict of tensors) with leading
+    dim M; the result has leading dim ``B*T`` in the order of ``frames.flatten(0, 1)``. The
+    values are exactly those of ``encode(frames.flatten(0, 1))`` (a frame's encoding does not
+    depend on the others); gradients are the same sums, added in another order. Why: a
+    sequence whose frames stand still (the blob and task-frame checks, held images without
+    pixel noise, the padding) would run the convolutions, the most expensive part of an
+    update, on the same frame again and again. Comparing the frames costs one pass over them.
+    """
+    b, t = frames.shape[:2]
+    flat = frames.flatten(0, 1)
+    if t < 2:
+        return encode(flat)
+    same = (frames[:, 1:] == frames[:, :-1]).flatten(2).all(-1)  # (B, T-1)
+    if not bool(same.any()):
+        return encode(flat)
+    first = torch.cat([same.new_ones(b, 1), ~same], 1).flatten()  # (B*T,) a run starts here
+    run = first.cumsum(0) - 1  # (B*T,) the run each frame belongs to
+    return tree_map(lambda out: out.index_select(0, run), encode(flat[first]))
 
 
 def in_conv_layout(net: nn.Module, x: Tensor) -> Tensor:

@@ -34,7 +34,7 @@ from torch import Tensor, nn
 
 from dava_core.models.attention import SpatialAttention
 from dava_core.models.chunking import check_chunk, split_joint
-from dava_core.models.encoder import FCN
+from dava_core.models.encoder import FCN, per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
 from dava_core.models.plain_config import PlainConfig, check_signs
@@ -164,10 +164,16 @@ class VisuomotorAttentionModel(nn.Module):
     def encode(self, images: Tensor) -> tuple[Tensor, Tensor, tuple[int, int]]:
         """FCN1/FCN2 over ``(..., 3, H, W)`` -> K ``(..., N, q, P)``, V ``(..., N, P, v)``."""
         lead = images.shape[:-3]
-        flat = images.reshape(-1, *images.shape[-3:])
-        if self.frame is not None:
-            flat = self.frame(flat)
-        k, v = self.fcn_key(flat), self.fcn_value(flat)
+
+        def fcns(flat: Tensor) -> tuple[Tensor, Tensor]:
+            if self.frame is not None:
+                flat = self.frame(flat)
+            return self.fcn_key(flat), self.fcn_value(flat)
+
+        if images.dim() == 5:  # (B, T, ...): a frame repeated in time is encoded once
+            k, v = per_distinct_frame(fcns, images)
+        else:
+            k, v = fcns(images.reshape(-1, *images.shape[-3:]))
         if self.cfg.value_activation == "tanh":
             v = torch.tanh(v)
         hw = (k.shape[-2], k.shape[-1])
