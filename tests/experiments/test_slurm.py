@@ -33,6 +33,10 @@ EXPERIMENT = "table1-smoke"
 LAUNCHER = ["hydra.launcher.gpus_per_node=null", "hydra.launcher.cpus_per_task=1",
             "hydra.launcher.mem_gb=1", "hydra.launcher.partition=local",
             "hydra.launcher.timeout_min=30", "hydra.launcher.array_parallelism=2"]
+# the table test's cells: one of each kind (its CPU time is a quarter of the CI suite's budget
+# with all eight)
+TABLE_MODELS = ("active_layered", "vanilla_fcn", tr.EXPERT, tr.MEAN_PLAN)
+TABLE_CELLS = "model=" + ",".join(TABLE_MODELS)
 ONE_CELL = ["model=passive_single", "trainer.max_epochs=10", "eval.motions=[picking]",
             "eval.trials_per_motion=1", "eval.curve_every_n_epochs=0",
             "eval.attention_probe_every_n_epochs=0"]
@@ -229,21 +233,23 @@ def _wait_for_epoch(client: tr.MlflowClient, experiment: str, proc: subprocess.P
 
 def test_the_table_sweep_through_slurm_gives_the_local_table(
         cluster: dict[str, str], server: Server, home: Path, tmp_path: Path) -> None:
-    """The smoke preset's cells (six models, the expert and the blind reference) as SLURM jobs
-    through submitit: every cell FINISHED exactly once in the one server all jobs reach, and
-    dava-report gives the table of the same cells swept locally (joblib, sqlite)."""
+    """Smoke-preset cells of each kind (a model of the proposed family, a baseline, the expert
+    and the blind reference) as SLURM jobs through submitit: every cell FINISHED exactly once
+    in the one server all jobs reach, and dava-report gives the table of the same cells swept
+    locally (joblib, sqlite). All eight cells of the table are swept locally by test_e2e."""
     env = _env(home, cluster)
     t0 = time.perf_counter()
-    done = _run(_sweep_args(server.uri), env, home)
+    done = _run(_sweep_args(server.uri, TABLE_CELLS), env, home)
     wall = time.perf_counter() - t0
     assert done.returncode == 0, done.stderr[-4000:]
-    print(f"\nsmoke sweep through SLURM (8 cells, 2 jobs at a time): {wall:.0f} s")
+    print(f"\nsmoke sweep through SLURM ({len(TABLE_MODELS)} cells, 2 jobs at a time): "
+          f"{wall:.0f} s")
     runs = _runs(server.client(), EXPERIMENT)
     assert Counter((r.data.tags["dava.model"], r.info.status) for r in runs) == Counter(
-        {(m, "FINISHED"): 1 for m in dc.sweep_models()})
+        {(m, "FINISHED"): 1 for m in TABLE_MODELS})
     # the local sweep of the same cells, in a store of its own
     local_uri = f"sqlite:///{tmp_path / 'local.db'}"
-    local = _run(_sweep_args(local_uri, config="table1"), env, home)
+    local = _run(_sweep_args(local_uri, TABLE_CELLS, config="table1"), env, home)
     assert local.returncode == 0, local.stderr[-4000:]
     cluster_table = _report(server.uri, EXPERIMENT, tmp_path / "cluster", env, home)
     local_table = _report(local_uri, EXPERIMENT, tmp_path / "local", env, home)
