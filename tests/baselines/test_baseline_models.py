@@ -179,3 +179,27 @@ def test_training_conv_layout_changes_no_value(name: str) -> None:
     (j_t, i_t, g_t), (j_e, i_e, g_e) = results
     assert torch.equal(j_t, j_e) and torch.equal(i_t, i_e)
     assert len(g_t) == len(g_e) > 0 and all(map(torch.equal, g_t, g_e))
+
+
+@pytest.mark.parametrize("stack", ["encoder", "decoder"])
+def test_in_place_activations_change_neither_values_nor_gradients(stack: str) -> None:
+    """The conv stacks' LeakyReLUs run in place: bit for bit the out-of-place results."""
+    import copy
+
+    from dava_baselines.conv import ConvDecoder, ConvEncoder
+
+    torch.manual_seed(0)
+    net = (ConvEncoder(3, [16, 32, 4], 3, [2, 1, 1], final_activation=True) if stack == "encoder"
+           else ConvDecoder(4, [32, 16, 3], 3, [1, 1, 2]))
+    twin = copy.deepcopy(net)
+    for m in twin.modules():
+        if isinstance(m, torch.nn.LeakyReLU):
+            m.inplace = False
+    x = torch.rand(3, 3, S, S) if stack == "encoder" else torch.rand(3, 4, S // 2, S // 2)
+    x.requires_grad_(True)
+    a, b = net(x), twin(x)
+    assert torch.equal(a, b)
+    weights = torch.randn_like(a)
+    (ga,) = torch.autograd.grad((a * weights).sum(), x)
+    (gb,) = torch.autograd.grad((b * weights).sum(), x)
+    assert torch.equal(ga, gb)

@@ -293,3 +293,32 @@ def test_training_and_evaluation_run_the_same_conv_layout(name: str, bf16: bool)
     assert torch.equal(out_train, out_eval)
     assert len(grads_train) == len(grads_eval) > 0
     assert all(torch.equal(a, b) for a, b in zip(grads_train, grads_eval, strict=True))
+
+
+def _out_of_place_copy(net: torch.nn.Module) -> torch.nn.Module:
+    import copy
+
+    twin = copy.deepcopy(net)
+    for m in twin.modules():
+        if isinstance(m, torch.nn.LeakyReLU):
+            m.inplace = False
+    return twin
+
+
+def test_in_place_activations_change_neither_values_nor_gradients() -> None:
+    """The FCN's LeakyReLUs run in place: bit for bit the outputs and gradients of the
+    out-of-place ones."""
+    from dava_core.models.encoder import FCN
+
+    torch.manual_seed(0)
+    fcn = FCN(40)
+    assert all(m.inplace for m in fcn.modules() if isinstance(m, torch.nn.LeakyReLU))
+    twin = _out_of_place_copy(fcn)
+    x = torch.rand(6, 3, S, S)
+    a, b = fcn(x), twin(x)
+    assert torch.equal(a, b)
+    weights = torch.randn_like(a)
+    (a * weights).sum().backward()
+    (b * weights).sum().backward()
+    for p, q in zip(fcn.parameters(), twin.parameters(), strict=True):
+        assert torch.equal(p.grad, q.grad)

@@ -56,7 +56,7 @@ class ConvEncoder(nn.Module):
         for i, (cin, cout, s) in enumerate(zip(chans[:-1], chans[1:], strides, strict=True)):
             layers.append(nn.Conv2d(cin, cout, kernel, int(s), padding=kernel // 2))
             if final_activation or i < len(filters) - 1:
-                layers.append(nn.LeakyReLU(LEAKY_SLOPE))
+                layers.append(nn.LeakyReLU(LEAKY_SLOPE, inplace=True))  # as dava_core's FCN
         self.net = nn.Sequential(*layers)
         self.out_channels = int(filters[-1])
 
@@ -78,7 +78,8 @@ class ConvDecoder(nn.Module):
             s = int(s)
             layers.append(nn.ConvTranspose2d(cin, cout, kernel, s, padding=kernel // 2,
                                              output_padding=s - 1))
-            layers.append(nn.LeakyReLU(LEAKY_SLOPE) if i < len(filters) - 1 else nn.Sigmoid())
+            layers.append(nn.LeakyReLU(LEAKY_SLOPE, inplace=True) if i < len(filters) - 1
+                          else nn.Sigmoid())
         self.net = nn.Sequential(*layers)
 
     def forward(self, x: Tensor) -> Tensor:
