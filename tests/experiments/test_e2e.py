@@ -332,6 +332,8 @@ def test_killed_run_resumes_into_the_same_run(tmp_path: Path) -> None:
     resumed = _train(args, tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert f"resuming run {killed.info.run_id}" in resumed.stderr
+    # resuming into the run's own checkpoint folder is the point, not a warning
+    assert "exists and is not empty" not in resumed.stderr
     (run,) = client.search_runs([exp])
     assert run.info.run_id == killed.info.run_id and run.info.status == "FINISHED"
     assert _artifacts(client, run.info.run_id) == EXPECTED_ARTIFACTS | {

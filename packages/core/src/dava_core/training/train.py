@@ -100,6 +100,9 @@ def fit_model(
         # process was not started by it, advises multi-process users to start it with srun; a
         # one-process fit has nothing to change (cluster_environment() says which one is used)
         warnings.filterwarnings("ignore", message="The `srun` command is available on your system")
+        if ckpt_path is not None:  # a resumed run goes on in its own, so non-empty, folder
+            warnings.filterwarnings("ignore",
+                                    message=r"Checkpoint directory .* exists and is not empty")
         trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
     return Path(ckpt_cb.last_model_path), trainer
 
