@@ -62,7 +62,8 @@ QUICK_COLLECT = --jitter 0.03 --demos-per-layout 2 --seed 1
 # commit (the report then uses the newest FINISHED run per cell: a table of one commit).
 TABLE_PRESET ?= quick
 TABLE_OVERRIDES ?=
-# `make table SEEDS=0,1,2`: the three seeds a committed table needs (3 to 4 hours on 2 cores)
+# `make table SEEDS=0,1,2`: the three seeds a committed table needs (3-4 hours on 2 AMX cores,
+# about 7 on 2 AVX2-only cores in fp32)
 SEEDS ?= 0
 TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
 COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --image-size 32
