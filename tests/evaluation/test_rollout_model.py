@@ -40,7 +40,7 @@ def test_trained_model_end_to_end(tiny_checkpoint, tmp_path, capsys) -> None:
         assert np.abs(np.diff(lstm[0], axis=1)).max() > 0  # the state evolves over steps
 
 
-def test_run_id_downloads_the_checkpoint(tiny_checkpoint, tmp_path) -> None:
+def test_run_id_downloads_the_checkpoint(tiny_checkpoint, tmp_path, capsys) -> None:
     from mlflow.tracking import MlflowClient
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
@@ -54,6 +54,7 @@ def test_run_id_downloads_the_checkpoint(tiny_checkpoint, tmp_path) -> None:
                "--trials", "1", "--horizon", "2", "--videos", "0", "--out", str(out), "--quiet"])
     assert rc == 0
     assert len(pd.read_csv(out / "trials.csv")) == 1
+    assert "Downloading artifacts" not in capsys.readouterr().err  # no third-party progress bar
 
 
 @pytest.mark.parametrize("run_id", ["0123456789abcdef0123456789abcdef"])

@@ -106,14 +106,18 @@ def download_checkpoint(run_id: str, dst: Path, artifact_path: str | None = None
     try:
         from dava_core.experiments import tracking
         client = tracking.connect(tracking.resolve_tracking_uri(tracking_uri))
+        download = tracking.download_artifact
     except ImportError:  # orchestration helpers absent: a plain client on the given store
         from mlflow.tracking import MlflowClient
         client = MlflowClient(tracking_uri)
+
+        def download(c: MlflowClient, run: str, path: str, to: str) -> str:
+            return c.download_artifacts(run, path, to)
     try:
         client.get_run(run_id)
         if artifact_path is None:
             artifact_path = _find_checkpoint(client, run_id)
-        local = client.download_artifacts(run_id, artifact_path, str(dst))
+        local = download(client, run_id, artifact_path, str(dst))
     except MlflowException as exc:
         raise EvalInputError(f"--run-id {run_id}: {exc.message}") from exc
     return Path(local)

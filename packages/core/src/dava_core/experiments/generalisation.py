@@ -130,8 +130,8 @@ def _policy(run: pd.Series, tmp: Path, tracking_uri: str) -> object:
 
         client = tr.connect(tracking_uri)
         try:
-            local = client.download_artifacts(str(run["run_id"]), f"plans/{PLAN_FILE}",
-                                              str(tmp / str(run["run_id"])))
+            local = tr.download_artifact(client, str(run["run_id"]), f"plans/{PLAN_FILE}",
+                                         str(tmp / str(run["run_id"])))
         except Exception as exc:  # noqa: BLE001 - MlflowException or OSError: name the run
             raise ReportError(f"mean-plan run {run['run_id']} has no plans/{PLAN_FILE} "
                               f"artifact ({type(exc).__name__}); re-run its cell "

@@ -209,6 +209,21 @@ class RetryingClient(MlflowClient):
         return functools.partial(with_retry, attr)
 
 
+def download_artifact(client: MlflowClient, run_id: str, path: str, dst: str) -> str:
+    """``client.download_artifacts`` without MLflow's progress bar: a bar for a file of a few
+    MB is a line of noise in a CLI's output (``--quiet`` or not) and in a job's log."""
+    key = "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR"
+    before = os.environ.get(key)
+    os.environ[key] = "false"
+    try:
+        return client.download_artifacts(run_id, path, dst)
+    finally:
+        if before is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = before
+
+
 def connect(uri: str | None = None, check: bool = True, timeout_s: float = 3.0) -> MlflowClient:
     """A client on the resolved store, checked (:func:`check_tracking_uri`) and initialised
     (a fresh sqlite file gets its tables here, under retry)."""
