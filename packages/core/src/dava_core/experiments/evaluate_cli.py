@@ -110,9 +110,7 @@ def download_checkpoint(run_id: str, dst: Path, artifact_path: str | None = None
     except ImportError:  # orchestration helpers absent: a plain client on the given store
         from mlflow.tracking import MlflowClient
         client = MlflowClient(tracking_uri)
-
-        def download(c: MlflowClient, run: str, path: str, to: str) -> str:
-            return c.download_artifacts(run, path, to)
+        download = MlflowClient.download_artifacts  # (client, run_id, path, dst), bar and all
     try:
         client.get_run(run_id)
         if artifact_path is None:

@@ -64,8 +64,8 @@ def per_distinct_frame(encode: Callable[[Tensor], Out], frames: Tensor) -> Out:
     dim M; the result has leading dim ``B*T`` in the order of ``frames.flatten(0, 1)``. The
     values are exactly those of ``encode(frames.flatten(0, 1))`` (a frame's encoding does not
     depend on the others); gradients are the same sums, added in another order. Why: a
-    sequence whose frames stand still (the blob and task-frame checks, held images without
-    pixel noise, the padding) would run the convolutions, the most expensive part of an
+    sequence whose frames stand still (the task-frame checks, held images without pixel
+    noise, the padding) would run the convolutions, the most expensive part of an
     update, on the same frame again and again. Comparing the frames costs one pass over them.
     """
     b, t = frames.shape[:2]
