@@ -30,6 +30,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import lightning as L
 import numpy as np
@@ -176,6 +177,13 @@ def _thinned(episodes: list[Episode], at_most: int) -> list[Episode]:
     return episodes[:: max(1, -(-len(episodes) // at_most))]
 
 
+def probe_episodes(data: Any, max_episodes: int = 48) -> list[Episode]:
+    """The episodes the probes run on: the dataset's (``read_dataset``'s result) training and
+    validation episodes, thinned to at most ``max_episodes``."""
+    return _thinned([ep for split in ("train", "val") for ep in data.splits.get(split, [])],
+                    max_episodes)
+
+
 class AttentionProbeCallback(L.Callback):
     """Every ``every_n_epochs`` epochs (and after the last) log :func:`probe_metrics` and
     ``choice/onset_r2`` on the dataset's episodes (train and val), and the grasp-precision probe
@@ -188,8 +196,7 @@ class AttentionProbeCallback(L.Callback):
         from dava_sim.dataset import read_dataset
 
         data = read_dataset(data_path)
-        eps = [ep for split in ("train", "val") for ep in data.splits.get(split, [])]
-        self.episodes = _thinned(eps, max_episodes)
+        self.episodes = probe_episodes(data, max_episodes)
         # untrained layouts say whether the fit generalises to where the bottle was not
         self.precision_episodes = _thinned(
             data.splits.get("val", []) or data.splits.get("train", []), max_episodes)

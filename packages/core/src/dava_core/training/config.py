@@ -41,6 +41,12 @@ class TrainerConfig:
     val_every_n_epochs: int = 10
     checkpoint_every_n_epochs: int = 50
     progress_bar: bool | None = None  # None: a progress bar only on an interactive terminal
+    # > 0: after this many epochs, a fit whose attention heads cannot tell where the bottle is
+    # (attention/object_r2 < restart_min_object_r2) starts again from a new initialisation, at
+    # most max_restarts times (dava_core.training.restart); 0: never
+    restart_check_epoch: int = 0
+    restart_min_object_r2: float = 0.05
+    max_restarts: int = 2
 
     def __post_init__(self) -> None:
         if isinstance(self.max_epochs, bool) or not int(self.max_epochs) >= 1:
@@ -55,6 +61,15 @@ class TrainerConfig:
         for key in ("val_every_n_epochs", "checkpoint_every_n_epochs", "devices"):
             if not int(getattr(self, key)) >= 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)!r}")
+        if isinstance(self.restart_check_epoch, bool) or \
+                not 0 <= int(self.restart_check_epoch) < int(self.max_epochs):
+            raise ValueError(f"restart_check_epoch must be 0 (off) or an epoch before "
+                             f"max_epochs={self.max_epochs}, got {self.restart_check_epoch!r}")
+        if not int(self.max_restarts) >= 0:
+            raise ValueError(f"max_restarts must be >= 0, got {self.max_restarts!r}")
+        if not float(self.restart_min_object_r2) <= 1.0:
+            raise ValueError(f"restart_min_object_r2 is an R^2 (at most 1), got "
+                             f"{self.restart_min_object_r2!r}")
         if str(self.precision) not in PRECISIONS:
             raise ValueError(f"precision={self.precision!r}: valid: {', '.join(PRECISIONS)} "
                              "(auto: bf16 autocast where the hardware has it natively, else "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -25,12 +26,14 @@ from lightning.pytorch.plugins.environments import (
     LightningEnvironment,
     SLURMEnvironment,
 )
+from lightning.pytorch.utilities import rank_zero_info
 
 from dava_core.data.config import DataConfig, plain_dict
 from dava_core.data.datamodule import DemoDataModule
 from dava_core.models.registry import build_module, split_model_keys
 from dava_core.training.config import TrainerConfig
 from dava_core.training.precision import resolve_precision
+from dava_core.training.restart import ObjectFoundCheck, attempt_seed, read_attempt, write_attempt
 
 
 def fit_model(
@@ -65,8 +68,49 @@ def fit_model(
     model_keys, loss_keys = split_model_keys(name, keys)
     d = DataConfig.coerce(data)
     t = TrainerConfig.coerce(trainer)
-    L.seed_everything(seed, workers=True)
     out = Path(out_dir)
+    # a resumed fit goes on with the attempt it was in (restart.json, written at each start)
+    first = read_attempt(out) if ckpt_path is not None else 0
+    last = first + (t.max_restarts if t.restart_check_epoch else 0)
+    for attempt in range(first, last + 1):
+        check = None
+        if attempt < last:  # the last attempt trains on whatever it finds
+            check = ObjectFoundCheck(str(d.path), t.restart_check_epoch, t.restart_min_object_r2)
+        write_attempt(out, attempt)
+        ckpt, trainer = _fit_once(name, model_keys, loss_keys, d, t, out,
+                                  attempt_seed(seed, attempt), logger=logger,
+                                  callbacks=[*callbacks, *([check] if check else [])],
+                                  progress_bar=progress_bar,
+                                  ckpt_path=ckpt_path if attempt == first else None,
+                                  trainer_kwargs=trainer_kwargs)
+        if check is not None and check.object_r2 is not None:
+            _log_restart_check(logger, attempt, check)
+        if check is None or not check.failed:
+            return ckpt, trainer
+        # the next attempt starts from nothing: no checkpoint of this one may be resumed
+        shutil.rmtree(out / "checkpoints", ignore_errors=True)
+        rank_zero_info(f"dava: attempt {attempt} (seed {attempt_seed(seed, attempt)}): "
+                       f"attention/object_r2 {check.object_r2:.3f} < "
+                       f"{t.restart_min_object_r2} after {t.restart_check_epoch} epochs; "
+                       f"restarting with seed {attempt_seed(seed, attempt + 1)}")
+    raise AssertionError("unreachable: the last attempt has no check")
+
+
+def _log_restart_check(logger: Logger | bool, attempt: int, check: ObjectFoundCheck) -> None:
+    """``restart/object_r2`` (step = attempt) and ``restart/failed`` (1 = restarted) into the
+    run's logger, so that the run says which attempt its weights come from."""
+    if isinstance(logger, Logger):
+        logger.log_metrics({"restart/object_r2": float(check.object_r2 or 0.0),
+                            "restart/failed": float(check.failed)}, step=attempt)
+
+
+def _fit_once(name: str, model_keys: dict[str, Any], loss_keys: dict[str, Any], d: DataConfig,
+              t: TrainerConfig, out: Path, seed: int, *, logger: Logger | bool,
+              callbacks: Sequence[Callback], progress_bar: bool,
+              ckpt_path: str | os.PathLike[str] | None,
+              trainer_kwargs: dict[str, Any] | None) -> tuple[Path, L.Trainer]:
+    """One fit of :func:`fit_model` from initialisation ``seed``."""
+    L.seed_everything(seed, workers=True)
     dm = DemoDataModule.from_config(d, tbptt_steps=t.tbptt_steps)
     dm.setup("fit")
     module = build_module(name, joint_dim=dm.joint_dim, model=model_keys, loss=loss_keys,

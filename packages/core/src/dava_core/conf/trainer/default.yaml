@@ -12,3 +12,8 @@ precision: 32-true      # bf16-mixed: autocast; auto: bf16 where native (AMX-bf1
 deterministic: true
 val_every_n_epochs: 10
 checkpoint_every_n_epochs: 50
+# > 0: after this many epochs, restart a fit whose heads cannot tell where the bottle is
+# (attention/object_r2 below the minimum), at most max_restarts times (training/restart.py)
+restart_check_epoch: 0
+restart_min_object_r2: 0.05
+max_restarts: 2
