@@ -8,6 +8,7 @@ import torch
 from dava_baselines import FCNAttentionConfig, VanillaFCNConfig
 from dava_baselines.keypoints import gaussian_heatmap, spatial_softmax
 from dava_core.models.registry import build_module
+from dava_core.models.stepping import step_through
 
 B, T, S, J = 2, 5, 16, 8
 NAMES = ["vanilla_fcn", "fcn_attention"]
@@ -61,15 +62,10 @@ def test_closed_loop_step_reproduces_teacher_forced_forward(name: str, residual:
     img, joint = inputs()
     with torch.no_grad():
         full = module(img, joint)
-        state = module.init_state(B)
-        steps = []
-        for t in range(T):
-            out, state = module.model.step(img[:, t], joint[:, t], state)
-            steps.append(out)
-    assert steps[0].keys() == full.keys()
+        stepped, _ = step_through(module.model, img, joint, module.init_state(B))
+    assert stepped.keys() == full.keys()
     for key, value in full.items():
-        torch.testing.assert_close(torch.stack([s[key] for s in steps], 1), value,
-                                   rtol=1e-5, atol=1e-5, msg=key)
+        torch.testing.assert_close(stepped[key], value, rtol=1e-5, atol=1e-5, msg=key)
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -7,6 +7,7 @@ import pytest
 import torch
 from dava_core.models.encoder import per_distinct_frame
 from dava_core.models.registry import build_module, table_models
+from dava_core.models.stepping import step_through
 
 B, T, S, J = 2, 7, 16, 8
 
@@ -66,12 +67,7 @@ def test_teacher_forcing_on_held_frames_equals_the_closed_loop(name: str) -> Non
     params = [p for p in model.parameters() if p.requires_grad]
 
     full = model(img, joint)
-    state = model.init_state(B)
-    steps = []
-    for t in range(T):
-        out, state = model.step(img[:, t], joint[:, t], state)
-        steps.append(out)
-    stacked = torch.stack([s["joint"] for s in steps], 1)
+    stacked = step_through(model, img, joint)[0]["joint"]
     torch.testing.assert_close(full["joint"], stacked, rtol=1e-5, atol=1e-5)
     grads = torch.autograd.grad(full["joint"].square().sum(), params, allow_unused=True)
     ref = torch.autograd.grad(stacked.square().sum(), params, allow_unused=True)

@@ -9,6 +9,7 @@ from dava_core.models.attention import SpatialAttention, position_grid
 from dava_core.models.loss import LossConfig, bidirectional_loss
 from dava_core.models.model import VARIANTS, ModelConfig, VisuomotorAttentionModel
 from dava_core.models.predictor import LayeredPredictor, SinglePredictor
+from dava_core.models.stepping import step_through
 
 B, T, S, J = 2, 6, 16, 8
 NAMES = list(VARIANTS)
@@ -173,14 +174,10 @@ def test_closed_loop_step_reproduces_teacher_forced_forward(name: str, residual:
     img, joint = inputs()
     with torch.no_grad():
         full = model(img, joint)
-        state = model.init_state(B)
-        steps = []
-        for t in range(T):
-            out, state = model.step(img[:, t], joint[:, t], state)
-            steps.append(out)
+        stepped, _ = step_through(model, img, joint)
+    assert stepped.keys() == full.keys()
     for key, value in full.items():
-        stacked = torch.stack([s[key] for s in steps], 1)
-        torch.testing.assert_close(stacked, value, rtol=1e-5, atol=1e-5, msg=key)
+        torch.testing.assert_close(stepped[key], value, rtol=1e-5, atol=1e-5, msg=key)
 
 
 @pytest.mark.parametrize("shared_input", ["previous", "current"])
@@ -322,3 +319,9 @@ def test_in_place_activations_change_neither_values_nor_gradients() -> None:
     (b * weights).sum().backward()
     for p, q in zip(fcn.parameters(), twin.parameters(), strict=True):
         assert torch.equal(p.grad, q.grad)
+
+
+def test_step_through_names_mismatched_inputs() -> None:
+    img, joint = inputs()
+    with pytest.raises(ValueError, match=r"images \(B, T, 3, H, W\)"):
+        step_through(make("active_layered"), img[:, :3], joint)
