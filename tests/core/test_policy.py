@@ -213,3 +213,33 @@ def test_joint_feedback_feeds_the_mix_of_measured_joints_and_the_previous_comman
             previous = got.astype(np.float64)
     with pytest.raises(ValueError, match=r"joint_feedback must be in \[0, 1\]"):
         load_policy(ckpt, joint_feedback=1.5)
+
+
+def test_held_joint_input_equals_the_teacher_forced_pass_on_held_joints(trained) -> None:
+    """joint_input='held': every step sees the first step's measured joints, whatever is
+    measured later; the commands are those of the teacher-forced forward over the episode's
+    frames with its joints held at the first frame (what joint dropout trains). A reset takes
+    the next episode's first joints."""
+    ckpt, data = trained
+    held = load_policy(ckpt, joint_input="held")
+    module = held.module
+    for index in (0, 1):
+        ep = _episode(data, index)
+        t_max = min(6, len(ep.joint))
+        held.reset(1)
+        got = []
+        for t in range(t_max):
+            # what is measured after the first step must not matter: feed noise
+            measured = ep.joint[t][None] if t == 0 else \
+                np.random.default_rng(t).normal(size=(1, ep.joint.shape[1])).astype(np.float32)
+            got.append(held.step(ep.image[t][None], measured)[0][0])
+        frozen = np.repeat(ep.joint[:1], t_max, 0)
+        img, jn = module.normalizer.model_inputs(ep.image[:t_max], frozen)
+        with torch.no_grad():
+            out = module.model(img[None], jn[None])["joint"][0].numpy()
+        want = module.normalizer.denormalize_joint_np(out)
+        np.testing.assert_allclose(np.stack(got), want, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="joint_input must be one of measured, held"):
+        load_policy(ckpt, joint_input="frozen")
+    with pytest.raises(ValueError, match="leave joint_feedback at 1"):
+        load_policy(ckpt, joint_input="held", joint_feedback=0.5)

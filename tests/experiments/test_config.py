@@ -203,6 +203,12 @@ def test_the_blind_reference_needs_its_dataset(tmp_path: Path) -> None:
     cfg = _compose("config", ["eval.joint_feedback=1.5"], tmp_path)
     with pytest.raises(dc.ConfigError, match=r"eval.joint_feedback=1.5: must be in \[0, 1\]"):
         dc.validate(cfg, check_dataset=False)
+    cfg = _compose("config", ["eval.joint_input=frozen"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="eval.joint_input='frozen': valid: measured, held"):
+        dc.validate(cfg, check_dataset=False)
+    cfg = _compose("config", ["eval.joint_input=held", "eval.joint_feedback=0.5"], tmp_path)
+    with pytest.raises(dc.ConfigError, match="leave eval.joint_feedback at 1"):
+        dc.validate(cfg, check_dataset=False)
 
 
 def test_threads_are_divided_among_jobs() -> None:

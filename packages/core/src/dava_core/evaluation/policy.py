@@ -16,6 +16,12 @@ way in and undone on the way out, in float64.
 filter, eipl's against drift: the model sees ``a x measured joints + (1 - a) x its own previous
 command`` (raw units; the first step sees the measured joints). 1 (the default) = the measured
 joints, as in training's teacher forcing.
+
+``joint_input`` (eval.joint_input, ``dava-eval --joint-input``): ``measured`` (the default) or
+``held``, where the model sees the first step's measured joints at every step, as in the
+training sequences that joint dropout holds (``data.augment.joint_dropout``, 0.7 in the quick
+recipe): the motion is then read from the images and the model's own state alone, and an
+error in the measured joints is not fed back.
 """
 
 from __future__ import annotations
@@ -32,6 +38,8 @@ from dava_core.data.normalize import Normalizer
 from dava_core.models.chunking import TemporalEnsemble
 from dava_core.models.lightning_module import _META_KEY, SequenceLightningModule
 from dava_core.models.registry import build_module
+
+JOINT_INPUTS = ("measured", "held")
 
 # Keys of a model's step output that are internal, not attention info for a rollout.
 _NOT_INFO = ("joint", "joint_chunk", "state")
@@ -65,12 +73,20 @@ class ModelPolicy:
     """Wraps a trained :class:`SequenceLightningModule` as a :class:`Policy` (no grad, eval)."""
 
     def __init__(self, module: SequenceLightningModule, device: str | torch.device = "cpu",
-                 joint_feedback: float = 1.0) -> None:
+                 joint_feedback: float = 1.0, joint_input: str = "measured") -> None:
         if not 0.0 <= float(joint_feedback) <= 1.0:
             raise ValueError(f"joint_feedback must be in [0, 1] (1 = the measured joints), got "
                              f"{joint_feedback}")
+        if joint_input not in JOINT_INPUTS:
+            raise ValueError(f"joint_input must be one of {', '.join(JOINT_INPUTS)}, got "
+                             f"{joint_input!r}")
+        if joint_input == "held" and float(joint_feedback) < 1.0:
+            raise ValueError("joint_input='held' feeds no measured joints to filter: leave "
+                             f"joint_feedback at 1, got {joint_feedback}")
         self.joint_feedback = float(joint_feedback)
+        self.joint_input = joint_input
         self._previous: np.ndarray | None = None
+        self._held: np.ndarray | None = None  # the first step's joints (joint_input='held')
         self.device = torch.device(device)
         self.module = module.to(self.device).eval()
         self.model: StepModel = module.model
@@ -93,6 +109,7 @@ class ModelPolicy:
     def reset(self, batch_size: int) -> None:
         self._batch = int(batch_size)
         self._previous = None
+        self._held = None
         if self.ensemble is not None:
             self.ensemble.reset()
         with torch.no_grad():
@@ -115,7 +132,11 @@ class ModelPolicy:
              ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         image, joint = np.asarray(image), np.asarray(joint)
         self._check(image, joint)
-        if self.joint_feedback < 1.0 and self._previous is not None:
+        if self.joint_input == "held":
+            if self._held is None:
+                self._held = joint.astype(np.float32, copy=True)
+            joint = self._held
+        elif self.joint_feedback < 1.0 and self._previous is not None:
             a = self.joint_feedback
             joint = (a * joint.astype(np.float64) + (1 - a) * self._previous).astype(np.float32)
         img, jn = self.normalizer.model_inputs(image, joint)
@@ -187,12 +208,14 @@ def _moved(class_path: str | None) -> str | None:
 
 
 def load_policy(ckpt_path: str | os.PathLike[str], device: str | torch.device = "cpu",
-                joint_dim: int | None = None, joint_feedback: float = 1.0) -> ModelPolicy:
+                joint_dim: int | None = None, joint_feedback: float = 1.0,
+                joint_input: str = "measured") -> ModelPolicy:
     """Checkpoint -> :class:`ModelPolicy`. ``joint_dim``: the robot's, checked if given;
-    ``joint_feedback``: the closed-loop input filter (1 = the measured joints)."""
+    ``joint_feedback``: the closed-loop input filter (1 = the measured joints);
+    ``joint_input``: ``measured`` or ``held`` (the first step's joints at every step)."""
     module = load_module(ckpt_path, map_location="cpu")
     if joint_dim is not None and module.joint_dim != joint_dim:
         raise CheckpointError(f"checkpoint {ckpt_path} was trained on {module.joint_dim} joints, "
                               f"the robot has {joint_dim}; use a checkpoint trained on a dataset "
                               "of this robot")
-    return ModelPolicy(module, device, joint_feedback=joint_feedback)
+    return ModelPolicy(module, device, joint_feedback=joint_feedback, joint_input=joint_input)

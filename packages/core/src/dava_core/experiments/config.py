@@ -89,6 +89,9 @@ class EvalConfig:
     # closed-loop input filter: the model sees a x measured joints + (1 - a) x its previous
     # command (dava_core.evaluation.policy); 1 = the measured joints, as in teacher forcing
     joint_feedback: float = 1.0
+    # measured: the model sees the measured joints; held: the first step's joints at every step,
+    # as in the training sequences joint dropout holds (dava_core.evaluation.policy)
+    joint_input: str = "measured"
     # the success curve during training (dava_core.evaluation.success_curve): every K epochs, this
     # many trials per motion at validation layouts; 0 = off
     curve_every_n_epochs: int = 0
@@ -289,6 +292,15 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     if not 0.0 <= float(cfg.eval.joint_feedback) <= 1.0:
         raise ConfigError(f"eval.joint_feedback={cfg.eval.joint_feedback}: must be in [0, 1] "
                           "(1 = the measured joints, as in training)")
+    from dava_core.evaluation.policy import JOINT_INPUTS
+
+    if cfg.eval.joint_input not in JOINT_INPUTS:
+        raise ConfigError(f"eval.joint_input={cfg.eval.joint_input!r}: valid: "
+                          f"{', '.join(JOINT_INPUTS)}")
+    if cfg.eval.joint_input == "held" and float(cfg.eval.joint_feedback) < 1.0:
+        raise ConfigError(f"eval.joint_input=held with eval.joint_feedback="
+                          f"{cfg.eval.joint_feedback}: a held input has no measured joints to "
+                          "filter; leave eval.joint_feedback at 1")
     if cfg.eval.checkpoint != "last":
         raise ConfigError(f"eval.checkpoint={cfg.eval.checkpoint!r}: only 'last' is evaluated "
                           "(DESIGN: the primary number is the last checkpoint, never the best)")

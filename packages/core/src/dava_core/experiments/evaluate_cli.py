@@ -172,6 +172,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--joint-feedback", type=float, default=1.0, metavar="A",
                    help="closed-loop input filter: the model sees A x measured joints + "
                         "(1 - A) x its previous command (1: the measured joints; default)")
+    p.add_argument("--joint-input", choices=("measured", "held"), default="measured",
+                   help="what the model sees as joints: the measured ones (default) or the "
+                        "first step's at every step (held, as joint dropout trains it)")
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--track", metavar="EXPERIMENT",
@@ -202,6 +205,7 @@ def track_result(args: argparse.Namespace, result: EvalResult) -> str:
         **tr.provenance_tags("dava-eval"),
         **({tr.TAG_LEVER: args.lever} if args.lever else {}), **tags})
     client.log_param(run.info.run_id, "eval.joint_feedback", str(args.joint_feedback))
+    client.log_param(run.info.run_id, "eval.joint_input", str(args.joint_input))
     tr.log_metrics(client, run.info.run_id, {**result.metrics(), **result.failure_metrics()})
     client.set_terminated(run.info.run_id, status="FINISHED")
     return str(run.info.run_id)
@@ -244,7 +248,7 @@ def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, in
     if args.run_id:
         ckpt = download_checkpoint(args.run_id, tmp, args.artifact_path, args.tracking_uri)
     policy = load_policy(ckpt, device=args.device, joint_dim=JOINT_DIM,
-                         joint_feedback=args.joint_feedback)
+                         joint_feedback=args.joint_feedback, joint_input=args.joint_input)
     return policy, policy.image_size
 
 
@@ -280,6 +284,9 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
     if not 0.0 <= args.joint_feedback <= 1.0:
         raise EvalInputError(f"--joint-feedback {args.joint_feedback}: must be in [0, 1] "
                              "(1 = the measured joints)")
+    if args.joint_input == "held" and args.joint_feedback < 1.0:
+        raise EvalInputError("--joint-input held feeds no measured joints to filter: drop "
+                             "--joint-feedback")
     motions = list(args.motions)
     layouts = None
     if args.layouts and args.layout_set != "test":

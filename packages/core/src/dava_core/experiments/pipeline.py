@@ -81,7 +81,8 @@ def policy_from_config(cfg: Any, ckpt: Path | None) -> tuple[Any, tuple[int, int
     device = "cuda" if str(cfg.trainer.accelerator) in ("auto", "gpu", "cuda") and \
         torch.cuda.is_available() else "cpu"
     policy = load_policy(ckpt, device=device, joint_dim=JOINT_DIM,
-                         joint_feedback=float(cfg.eval.joint_feedback))
+                         joint_feedback=float(cfg.eval.joint_feedback),
+                         joint_input=str(cfg.eval.get("joint_input", "measured")))
     size = policy.module.hparams.get("image_size") or (cfg.data.image_height,
                                                        cfg.data.image_width)
     return policy, (int(size[0]), int(size[1]))

@@ -8,6 +8,7 @@ horizon_margin: 1.2    # rollout steps = margin x demonstration length
 record_videos: 2       # per motion, with attention overlays
 checkpoint: last       # the primary number is the last checkpoint, never the best
 joint_feedback: 1.0    # closed-loop input: a x measured joints + (1 - a) x the previous command
+joint_input: measured  # measured | held (the first step's joints at every step, as joint dropout trains)
 curve_every_n_epochs: 0     # success curve during training: every K epochs (0 = off) ...
 curve_trials_per_motion: 10 # ... this many trials per motion, the first of the selection set
 attention_probe_every_n_epochs: 0  # log where the heads look (attention/*) every K epochs (0 = off)
