@@ -36,11 +36,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from dava_core.models.chunking import check_chunk, split_joint
+from dava_core.models.chunking import CommandReadout, split_joint
 from dava_core.models.encoder import per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
-from dava_core.models.plain_config import PlainConfig
 from torch import Tensor, nn
 
 from dava_baselines.conv import ConvDecoder, ConvEncoder, check_divisible
@@ -49,7 +48,7 @@ from dava_baselines.recurrent import SequenceLSTM, State
 
 
 @dataclass(frozen=True)
-class FCNAttentionConfig(PlainConfig):
+class FCNAttentionConfig(CommandReadout):
     """Layer sizes. Defaults: eipl's SARNN (16/32 filters, temperature 1e-4, heatmap width 0.1)
     with N = 4 keypoints (the proposed model's 4 heads) and a 160-unit LSTM, sized to 135,227
     parameters for 8 joints, more than the proposed active_layered model (120,656).
@@ -67,16 +66,10 @@ class FCNAttentionConfig(PlainConfig):
     rnn_units: int = 160
     temperature: float = 1e-4
     heatmap_size: float = 0.1
-    # the joint head predicts the command minus the input joints (the attention family's
-    # `joint_residual`, docs/notebook/recipe-search.md); off: the command itself
-    joint_residual: bool = False
-    # the next commands too, and their temporal ensemble in the closed loop
-    # (dava_core.models.chunking); 1: one command per step
-    action_chunk: int = 1
-    chunk_decay: float = 0.01
+    # joint_residual, action_chunk, chunk_decay: the command readout (CommandReadout)
 
     def __post_init__(self) -> None:
-        check_chunk(self.action_chunk, self.chunk_decay)
+        super().__post_init__()
         for key in ("kernel_size", "heads", "rnn_units", "temperature", "heatmap_size"):
             if getattr(self, key) <= 0:
                 raise ValueError(f"{key} must be > 0, got {getattr(self, key)}")

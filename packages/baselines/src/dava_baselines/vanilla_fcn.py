@@ -27,11 +27,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
-from dava_core.models.chunking import check_chunk, split_joint
+from dava_core.models.chunking import CommandReadout, split_joint
 from dava_core.models.encoder import per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
-from dava_core.models.plain_config import PlainConfig
 from torch import Tensor, nn
 
 from dava_baselines.conv import LEAKY_SLOPE, ConvDecoder, ConvEncoder, check_divisible
@@ -41,7 +40,7 @@ DEFAULT_IMAGE_SIZE = (64, 64)
 
 
 @dataclass(frozen=True)
-class VanillaFCNConfig(PlainConfig):
+class VanillaFCNConfig(CommandReadout):
     """Layer sizes. Defaults: eipl's CNNRNN layout (stride-2 convs, a tanh feature vector, a
     50-unit LSTM) sized to 130,905 parameters on 64x64 images and 8 joints, more than the
     proposed active_layered model (120,656).
@@ -55,16 +54,10 @@ class VanillaFCNConfig(PlainConfig):
     stride: int = 2
     feat_dim: int = 30
     rnn_units: int = 50
-    # the joint head predicts the command minus the input joints (the attention family's
-    # `joint_residual`, docs/notebook/recipe-search.md); off: the command itself
-    joint_residual: bool = False
-    # the next commands too, and their temporal ensemble in the closed loop
-    # (dava_core.models.chunking); 1: one command per step
-    action_chunk: int = 1
-    chunk_decay: float = 0.01
+    # joint_residual, action_chunk, chunk_decay: the command readout (CommandReadout)
 
     def __post_init__(self) -> None:
-        check_chunk(self.action_chunk, self.chunk_decay)
+        super().__post_init__()
         for key in ("kernel_size", "stride", "feat_dim", "rnn_units"):
             if int(getattr(self, key)) <= 0:
                 raise ValueError(f"{key} must be > 0, got {getattr(self, key)}")

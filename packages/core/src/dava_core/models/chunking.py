@@ -15,10 +15,13 @@ step output has ``joint_chunk``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor
 
 from dava_core.models.masked import masked_mse
+from dava_core.models.plain_config import PlainConfig
 
 
 def check_chunk(action_chunk: int, chunk_decay: float) -> None:
@@ -28,6 +31,27 @@ def check_chunk(action_chunk: int, chunk_decay: float) -> None:
                          f"got {action_chunk!r}")
     if not float(chunk_decay) >= 0:
         raise ValueError(f"chunk_decay must be >= 0 (0 = a plain mean), got {chunk_decay!r}")
+
+
+@dataclass(frozen=True)
+class CommandReadout(PlainConfig):
+    """The joint-command readout's options, the same keys in every model's config (the
+    attention family's ``ModelConfig`` and both baselines' configs derive from it).
+
+    joint_residual: the readout predicts the command minus the input joints (both normalised),
+        anchoring the output to where the arm is (docs/notebook/recipe-search.md, "joint
+        residual"); off: the command itself, as the paper prints it.
+    action_chunk: beyond the paper, the readout also predicts the next ``action_chunk - 1``
+        commands and the closed loop applies their temporal ensemble (weights
+        ``exp(-chunk_decay * i)``, i = 0 the oldest prediction); 1: one command per step.
+    """
+
+    joint_residual: bool = False
+    action_chunk: int = 1
+    chunk_decay: float = 0.01
+
+    def __post_init__(self) -> None:
+        check_chunk(self.action_chunk, self.chunk_decay)
 
 
 def split_joint(readout: Tensor, joint_dim: int, chunk: int, joint_in: Tensor | None = None

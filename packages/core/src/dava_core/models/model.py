@@ -33,11 +33,11 @@ import torch
 from torch import Tensor, nn
 
 from dava_core.models.attention import SpatialAttention
-from dava_core.models.chunking import check_chunk, split_joint
+from dava_core.models.chunking import CommandReadout, split_joint
 from dava_core.models.encoder import FCN, per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
-from dava_core.models.plain_config import PlainConfig, check_signs
+from dava_core.models.plain_config import check_signs
 from dava_core.models.predictor import LayeredPredictor, SinglePredictor, State
 from dava_core.models.query import ActiveQuery, PassiveQuery
 
@@ -45,7 +45,7 @@ VALUE_ACTIVATIONS = ("linear", "tanh")
 
 
 @dataclass(frozen=True)
-class ModelConfig(PlainConfig):
+class ModelConfig(CommandReadout):
     """Architecture; defaults are the paper's (Section IV-C) where it gives them."""
 
     config_label = "model config"
@@ -74,24 +74,16 @@ class ModelConfig(PlainConfig):
     # every heatmap turns one-hot on a fixed cell (docs/notebook/recipe-search.md, "query norm").
     query_norm: float | None = None
     fcn_padding: Literal["zeros", "replicate"] = "zeros"  # FCN1/FCN2 border padding
-    # The joint readout predicts the command minus the input joints (both normalised), so the
-    # output is anchored to where the arm is (docs/notebook/recipe-search.md, "joint residual").
-    # Off: the
-    # readout gives the command itself, as printed.
-    joint_residual: bool = False
     # FCN2's last layer: "linear" (as printed) or "tanh", which bounds V_feat (and so a_feat, a
     # convex combination of it) to (-1, 1). Linear values reach |a_feat| ~10-40 with large
     # constant offsets, and the Layered feature LSTM, whose input they are, saturates: cell
     # states up to 60, a sixth to half of its units pinned at |h| ~1
     # (docs/notebook/recipe-search.md).
     value_activation: Literal["linear", "tanh"] = "linear"
-    # Beyond the paper (dava_core.models.chunking): the joint readout also predicts the next
-    # action_chunk - 1 commands, and the closed loop applies the temporal ensemble of them
-    # (weights exp(-chunk_decay * i), i = 0 the oldest prediction). 1: one command, as printed.
-    action_chunk: int = 1
-    chunk_decay: float = 0.01
+    # joint_residual, action_chunk, chunk_decay: the command readout (chunking.CommandReadout)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         check_signs(self, positive=("heads", "q_dim", "v_dim", "kernel", "stride",
                                     "modal_hidden", "shared_hidden", "single_hidden"))
         if self.query not in ("active", "passive"):
@@ -105,7 +97,6 @@ class ModelConfig(PlainConfig):
             raise ValueError(f"query_init_std must be >= 0, got {self.query_init_std}")
         if self.query_norm is not None and self.query_norm <= 0:
             raise ValueError(f"query_norm must be > 0 or null (unbounded), got {self.query_norm}")
-        check_chunk(self.action_chunk, self.chunk_decay)
         if self.value_activation not in VALUE_ACTIVATIONS:
             raise ValueError(f"value_activation must be one of {', '.join(VALUE_ACTIVATIONS)}, "
                              f"got {self.value_activation!r}")
