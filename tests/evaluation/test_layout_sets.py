@@ -132,3 +132,6 @@ def test_dava_eval_tracks_an_eval_time_lever(tmp_path: Path) -> None:
     frame = report.lever_frame(report.load_runs(client, "lev"))
     assert frame[["lever", "model", "motion", "trials"]].values.tolist() == [
         ["baseline", "mean_plan", "picking", 2]]
+    # an experiment of evaluations only: its training table says '-' per seed, not nothing
+    training = report.lever_training_frame(report.load_runs(client, "lev"), frame)
+    assert training[["val_loss_joint", "fit_min"]].values.tolist() == [["-", "-"]]

@@ -700,8 +700,10 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame) -> pd.DataFram
     used = runs[runs["run_id"].isin(ids)].sort_values("seed")
     rows = []
     for (lever, model), sub in used.groupby(["lever", "model"], sort=True):
-        loss = sub.get(tr.VAL_LOSS_JOINT, pd.Series(dtype=float))
-        fit = sub.get("time/fit_s", pd.Series(dtype=float))
+        # an experiment of re-evaluations only has no such column at all: one '-' per seed
+        none = pd.Series(float("nan"), index=sub.index)
+        loss = sub[tr.VAL_LOSS_JOINT] if tr.VAL_LOSS_JOINT in sub else none
+        fit = sub["time/fit_s"] if "time/fit_s" in sub else none
         rows.append(dict(lever=lever, model=model, seeds=" ".join(
             str(int(s)) for s in sub["seed"].dropna()),
             val_loss_joint=" ".join("-" if pd.isna(v) else f"{v:.2e}" for v in loss),
