@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from dava_core.analysis.attention_targets import ObjectFoundCheck
 from dava_core.training.config import TrainerConfig
 from dava_core.training.restart import attempt_seed, read_attempt, write_attempt
 from dava_core.training.train import fit_model
@@ -49,8 +50,13 @@ def data(tmp_path_factory, synth_writer) -> Path:
 
 
 def _fit(data: Path, out: Path, seed: int, logger=False, **trainer) -> Path:
+    check = None
+    if trainer.get("restart_check_epoch"):
+        def check() -> ObjectFoundCheck:
+            return ObjectFoundCheck(str(data), trainer["restart_check_epoch"],
+                                    trainer["restart_min_object_r2"])
     ckpt, _ = fit_model("active_single", {"path": data, "batch_size": 2}, {**TRAINER, **trainer},
-                        out, seed, logger=logger, progress_bar=False)
+                        out, seed, logger=logger, progress_bar=False, restart_check=check)
     return ckpt
 
 
@@ -88,6 +94,25 @@ def test_a_different_seed_gives_different_weights(tmp_path, data) -> None:
     a = _fit(data, tmp_path / "a", attempt_seed(3, 2))
     b = _fit(data, tmp_path / "b", 3)
     assert not _same(_weights(a), _weights(b))
+
+
+def test_a_check_without_its_factory_is_refused_before_training(tmp_path, data) -> None:
+    with pytest.raises(ValueError, match="needs a restart_check"):
+        fit_model("active_single", {"path": data, "batch_size": 2},
+                  {**TRAINER, "restart_check_epoch": 1}, tmp_path / "run", progress_bar=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_hydra_pipeline_passes_the_object_check(tmp_path, data) -> None:
+    from dava_core.experiments.pipeline import restart_check
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.create({"data": {"path": str(data)},
+                            "trainer": {"restart_check_epoch": 3, "restart_min_object_r2": 0.1}})
+    check = restart_check(cfg)()
+    assert isinstance(check, ObjectFoundCheck) and (check.epoch, check.minimum) == (3, 0.1)
+    cfg.trainer.restart_check_epoch = 0
+    assert restart_check(cfg) is None
 
 
 def test_bad_restart_settings_name_the_key() -> None:

@@ -40,6 +40,7 @@ from dava_sim.dataset import Episode
 from dava_core.analysis.grasp_precision import precision_metrics
 from dava_core.analysis.motion_choice import ONSET_METRIC, onset_r2
 from dava_core.analysis.teacher_forcing import teacher_forced
+from dava_core.training.restart import RestartCheck
 
 TARGETS = ("gripper_tip", "object", "tool_blade", "tool_handle")
 
@@ -242,3 +243,31 @@ class AttentionProbeCallback(L.Callback):
         self.history.append({"epoch": float(epoch), **metrics})
         for logger in trainer.loggers:
             logger.log_metrics({**metrics, "epoch": float(epoch)}, step=epoch)
+
+
+class ObjectFoundCheck(RestartCheck):
+    """The restart check of ``trainer.restart_check_epoch`` (:mod:`dava_core.training.restart`):
+    after ``epoch`` epochs, ``attention/object_r2`` (:func:`probe_metrics`) on the dataset at
+    ``data_path`` (its training and validation episodes; no evaluation layout), against
+    ``min_r2``. A model without attention coordinates passes (nothing to check; a warning says
+    so)."""
+
+    name = "attention/object_r2"
+
+    def __init__(self, data_path: str, epoch: int, min_r2: float, max_episodes: int = 48) -> None:
+        super().__init__(epoch, min_r2)
+        from dava_sim.dataset import read_dataset
+
+        self.episodes = probe_episodes(read_dataset(data_path), max_episodes)
+        if len(self.episodes) < 3 or "object" not in available_targets(self.episodes):
+            raise ValueError(f"{data_path}: the restart check needs >= 3 episodes with the "
+                             "privileged object projections (re-collect with `dava-collect`), "
+                             "or set trainer.restart_check_epoch=0")
+
+    def measure(self, pl_module: L.LightningModule) -> float | None:
+        try:
+            return probe_metrics(pl_module, self.episodes).get(f"{PROBE_PREFIX}/object_r2")
+        except NoAttentionError:
+            warnings.warn(f"{type(pl_module.model).__name__} has no attention coordinates: the "
+                          "restart check passes it", stacklevel=1)
+            return None

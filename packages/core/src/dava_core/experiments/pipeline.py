@@ -24,7 +24,20 @@ def fit_from_config(cfg: Any, out_dir: Path, *, logger: Any, callbacks: Sequence
 
     callbacks = [*callbacks, *success_curve_callbacks(cfg), *attention_probe_callbacks(cfg)]
     return fit_model(cfg.model, cfg.data, cfg.trainer, out_dir, int(cfg.seed), logger=logger,
-                     callbacks=callbacks, progress_bar=progress_bar, ckpt_path=ckpt_path)
+                     callbacks=callbacks, progress_bar=progress_bar, ckpt_path=ckpt_path,
+                     restart_check=restart_check(cfg))
+
+
+def restart_check(cfg: Any) -> Any:
+    """The factory of ``trainer.restart_check_epoch``'s check (None when it is 0): the
+    attention probe's bottle R^2 against ``trainer.restart_min_object_r2``."""
+    t = cfg.trainer
+    if not int(t.get("restart_check_epoch", 0) or 0):
+        return None
+    from dava_core.analysis.attention_targets import ObjectFoundCheck
+
+    return lambda: ObjectFoundCheck(str(cfg.data.path), int(t.restart_check_epoch),
+                                    float(t.restart_min_object_r2))
 
 
 def attention_probe_callbacks(cfg: Any) -> list[Any]:

@@ -42,8 +42,9 @@ class TrainerConfig:
     checkpoint_every_n_epochs: int = 50
     progress_bar: bool | None = None  # None: a progress bar only on an interactive terminal
     # > 0: after this many epochs, a fit whose attention heads cannot tell where the bottle is
-    # (attention/object_r2 < restart_min_object_r2) starts again from a new initialisation, at
-    # most max_restarts times (dava_core.training.restart); 0: never
+    # (attention/object_r2 < restart_min_object_r2, the check dava-train passes to fit_model)
+    # starts again from a new initialisation, at most max_restarts times
+    # (dava_core.training.restart); 0: never
     restart_check_epoch: int = 0
     restart_min_object_r2: float = 0.05
     max_restarts: int = 2

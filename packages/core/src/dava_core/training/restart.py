@@ -1,4 +1,4 @@
-"""Restart a fit whose attention heads have not found the bottle after a few epochs.
+"""Restart a fit that a cheap early check says cannot succeed.
 
 Some initialisations of the attention family never learn where the bottle is: the heads settle
 on static parts of the image in the first epochs and stay there, and such a model cannot tell
@@ -6,18 +6,18 @@ picking from dragging however long it trains (seed 1 of the quick recipe at 02ae
 bottle's R^2 from the heads' coordinates, ``attention/object_r2``, was 0.00 after 10 epochs and
 0.02 after 100, picking 0/30; seeds 0 and 2 were at 0.18 and 0.55 after 10 epochs).
 
-:class:`ObjectFoundCheck` measures that probe (:func:`dava_core.analysis.attention_targets.
-probe_metrics`, on the dataset's training and validation episodes; no evaluation layout is
-used) once, after ``epoch`` epochs, and stops the fit when it is below ``min_r2``.
-:func:`dava_core.training.train.fit_model` then starts again from a new initialisation
-(``trainer.restart_check_epoch``, ``trainer.restart_min_object_r2``, ``trainer.max_restarts``).
-The cost of a restart is ``epoch`` epochs; a fit that passes the check is unchanged.
+A :class:`RestartCheck` measures one number once, after ``epoch`` epochs, and stops the fit when
+it is below ``minimum``; :func:`dava_core.training.train.fit_model` then starts again from a new
+initialisation, seeded :func:`attempt_seed` (``trainer.restart_check_epoch``,
+``trainer.max_restarts``). The cost of a restart is ``epoch`` epochs; a fit that passes is
+unchanged. The check the Hydra app uses is the attention probe's
+(:class:`dava_core.analysis.attention_targets.ObjectFoundCheck`, with
+``trainer.restart_min_object_r2``); training knows only this interface.
 """
 
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import lightning as L
@@ -57,47 +57,37 @@ def read_attempt(out_dir: Path) -> int:
                          "attempt 0") from exc
 
 
-class ObjectFoundCheck(L.Callback):
-    """After ``epoch`` training epochs, stop the fit when the heads' ``attention/object_r2`` on
-    the dataset at ``data_path`` is below ``min_r2``; :attr:`failed` then says so and
-    :attr:`object_r2` holds the value. A model without attention coordinates passes (nothing to
-    check; a warning says so)."""
+class RestartCheck(L.Callback):
+    """After ``epoch`` training epochs, :meth:`measure` the module once; below ``minimum`` the
+    fit stops and :attr:`failed` says so (:attr:`value` holds the number, None when the check
+    did not apply)."""
 
-    def __init__(self, data_path: str, epoch: int, min_r2: float, max_episodes: int = 48) -> None:
+    name = "check"
+
+    def __init__(self, epoch: int, minimum: float) -> None:
         if epoch < 1:
             raise ValueError(f"epoch must be >= 1, got {epoch}")
-        from dava_sim.dataset import read_dataset
-
-        from dava_core.analysis.attention_targets import available_targets, probe_episodes
-
-        self.episodes = probe_episodes(read_dataset(data_path), max_episodes)
-        if len(self.episodes) < 3 or not available_targets(self.episodes):
-            raise ValueError(f"{data_path}: the restart check needs >= 3 episodes with the "
-                             "privileged object projections (re-collect with `dava-collect`), "
-                             "or set trainer.restart_check_epoch=0")
         self.epoch = int(epoch)
-        self.min_r2 = float(min_r2)
-        self.object_r2: float | None = None
+        self.minimum = float(minimum)
+        self.value: float | None = None
         self.failed = False
 
-    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: torch.nn.Module) -> None:
+    def measure(self, pl_module: L.LightningModule) -> float | None:
+        """The number to check (None: the check does not apply to this module)."""
+        raise NotImplementedError
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or trainer.current_epoch + 1 != self.epoch:
             return
-        from dava_core.analysis.attention_targets import NoAttentionError, probe_metrics
-
         was_training = pl_module.training
         try:
             with torch.autocast(pl_module.device.type, enabled=False):
-                r2 = probe_metrics(pl_module, self.episodes).get("attention/object_r2")
-        except NoAttentionError:
-            warnings.warn(f"{type(pl_module.model).__name__} has no attention coordinates: the "
-                          "restart check passes it", stacklevel=1)
-            return
+                value = self.measure(pl_module)
         finally:
             pl_module.train(was_training)
-        if r2 is None:  # the dataset has no object projection: nothing to judge
+        if value is None:
             return
-        self.object_r2 = float(r2)
-        if self.object_r2 < self.min_r2:
+        self.value = float(value)
+        if self.value < self.minimum:
             self.failed = True
             trainer.should_stop = True

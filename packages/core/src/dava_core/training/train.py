@@ -13,7 +13,7 @@ import contextlib
 import os
 import shutil
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ from dava_core.data.datamodule import DemoDataModule
 from dava_core.models.registry import build_module, split_model_keys
 from dava_core.training.config import TrainerConfig
 from dava_core.training.precision import resolve_precision
-from dava_core.training.restart import ObjectFoundCheck, attempt_seed, read_attempt, write_attempt
+from dava_core.training.restart import RestartCheck, attempt_seed, read_attempt, write_attempt
 
 
 def fit_model(
@@ -48,6 +48,7 @@ def fit_model(
     progress_bar: bool = True,
     ckpt_path: str | os.PathLike[str] | None = None,
     trainer_kwargs: dict[str, Any] | None = None,
+    restart_check: Callable[[], RestartCheck] | None = None,
 ) -> tuple[Path, L.Trainer]:
     """Train a registered model on a demonstration dataset; the three configs as typed, checked
     once (the Hydra app passes ``cfg.model``, ``cfg.data``, ``cfg.trainer`` as they are).
@@ -61,21 +62,27 @@ def fit_model(
     augmentation). Checkpoints go to ``out_dir/checkpoints``: ``last.ckpt`` (always, the
     primary result) plus the latest epoch. ``ckpt_path``: a checkpoint to resume from
     (Lightning restores weights, optimiser, epoch). ``trainer_kwargs``: passed on to
-    ``lightning.Trainer`` last. Returns ``(path of last.ckpt, trainer)``; metrics are in
-    ``trainer.callback_metrics``.
+    ``lightning.Trainer`` last. ``restart_check``: with ``trainer.restart_check_epoch`` > 0, a
+    new :class:`~dava_core.training.restart.RestartCheck` per attempt (the Hydra app gives the
+    attention probe's, :class:`dava_core.analysis.attention_targets.ObjectFoundCheck`); a
+    failed check restarts the fit from the next attempt's seed. Returns ``(path of last.ckpt,
+    trainer)``; metrics are in ``trainer.callback_metrics``.
     """
     name, keys = (model, {}) if isinstance(model, str) else (str(model["name"]), plain_dict(model))
     model_keys, loss_keys = split_model_keys(name, keys)
     d = DataConfig.coerce(data)
     t = TrainerConfig.coerce(trainer)
     out = Path(out_dir)
+    if t.restart_check_epoch and restart_check is None:
+        raise ValueError("trainer.restart_check_epoch > 0 needs a restart_check (dava-train "
+                         "gives the attention probe's); set trainer.restart_check_epoch=0")
     # a resumed fit goes on with the attempt it was in (restart.json, written at each start)
     first = read_attempt(out) if ckpt_path is not None else 0
     last = first + (t.max_restarts if t.restart_check_epoch else 0)
     for attempt in range(first, last + 1):
         check = None
         if attempt < last:  # the last attempt trains on whatever it finds
-            check = ObjectFoundCheck(str(d.path), t.restart_check_epoch, t.restart_min_object_r2)
+            check = restart_check()  # type: ignore[misc]
         write_attempt(out, attempt)
         ckpt, trainer = _fit_once(name, model_keys, loss_keys, d, t, out,
                                   attempt_seed(seed, attempt), logger=logger,
@@ -83,24 +90,24 @@ def fit_model(
                                   progress_bar=progress_bar,
                                   ckpt_path=ckpt_path if attempt == first else None,
                                   trainer_kwargs=trainer_kwargs)
-        if check is not None and check.object_r2 is not None:
+        if check is not None and check.value is not None:
             _log_restart_check(logger, attempt, check)
         if check is None or not check.failed:
             return ckpt, trainer
         # the next attempt starts from nothing: no checkpoint of this one may be resumed
         shutil.rmtree(out / "checkpoints", ignore_errors=True)
         rank_zero_info(f"dava: attempt {attempt} (seed {attempt_seed(seed, attempt)}): "
-                       f"attention/object_r2 {check.object_r2:.3f} < "
-                       f"{t.restart_min_object_r2} after {t.restart_check_epoch} epochs; "
+                       f"{check.name} {check.value:.3f} < {check.minimum} after "
+                       f"{check.epoch} epochs; "
                        f"restarting with seed {attempt_seed(seed, attempt + 1)}")
     raise AssertionError("unreachable: the last attempt has no check")
 
 
-def _log_restart_check(logger: Logger | bool, attempt: int, check: ObjectFoundCheck) -> None:
-    """``restart/object_r2`` (step = attempt) and ``restart/failed`` (1 = restarted) into the
-    run's logger, so that the run says which attempt its weights come from."""
+def _log_restart_check(logger: Logger | bool, attempt: int, check: RestartCheck) -> None:
+    """``restart/<the check's value, e.g. object_r2>`` (step = attempt) and ``restart/failed``
+    (1 = restarted) into the run's logger: the run says which attempt its weights come from."""
     if isinstance(logger, Logger):
-        logger.log_metrics({"restart/object_r2": float(check.object_r2 or 0.0),
+        logger.log_metrics({f"restart/{check.name.rpartition('/')[2]}": float(check.value or 0.0),
                             "restart/failed": float(check.failed)}, step=attempt)
 
 
