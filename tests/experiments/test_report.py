@@ -216,11 +216,21 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None
             "failure/picking/never_grasped": 30 - ks[0] - 2, "failure/picking/not_lifted": 2,
             tr.VAL_LOSS_JOINT: 1e-3 * (seed + 1), "time/fit_s": 600.0 * (seed + 1)})
         cells.finish_run(client, cell.run_id)
+    for seed in (0, 1, 2):  # the blind reference at three seeds: the same trials each time
+        cell = cells.open_cell(client, "lev", model="mean_plan", seed=seed, cfg={},
+                               extra_tags={tr.TAG_LAYOUT_SET: "selection",
+                                           tr.TAG_LEVER: "baseline"})
+        tr.log_metrics(client, cell.run_id, tr.success_metrics(
+            {m: (12, 30) for m in tr.MOTIONS}))
+        cells.finish_run(client, cell.run_id)
     out = tmp_path / "reports"
     assert report.main(["--experiment", "lev", "--levers", "--out", str(out),
                         "--tracking-uri", tracking_uri]) == 0
     frame = pd.read_csv(out / "lev-levers" / "levers.csv")
     assert set(frame["lever"]) == {"baseline", "chunking"}  # the untagged run is no lever
+    blind = frame[(frame.model == "mean_plan") & (frame.motion == "picking")].iloc[0]
+    # one measurement, not the same 30 trials counted three times
+    assert (blind["per_seed"], blind["count"], blind["trials"]) == ("12/30", 12, 30)
     row = frame[(frame.lever == "chunking") & (frame.motion == "picking")].iloc[0]
     assert (row["per_seed"], row["count"], row["trials"]) == ("25/30 27/30", 52, 60)
     assert row["vs_baseline"] == "above baseline" and row["p_above_baseline"] < 1e-6

@@ -660,6 +660,10 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
                 continue
             ks = [int(round(v)) for v in has[kc]]
             ns = [int(round(v)) for v in has[nc]]
+            if model in REFERENCES and len(set(zip(ks, ns, strict=True))) == 1:
+                # as in Table I (build_cells): a reference replays the same trials at every
+                # seed, so its seeds are one measurement, not three
+                has, ks, ns = has.iloc[:1], ks[:1], ns[:1]
             pooled[(str(lever), str(model), motion)] = (
                 sum(ks), sum(ns), [f"{k}/{n}" for k, n in zip(ks, ns, strict=True)],
                 [str(int(x)) for x in has["seed"]], list(has["run_id"]),
