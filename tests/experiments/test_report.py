@@ -209,7 +209,7 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None
         if lever != "untagged":
             tags[tr.TAG_LEVER] = lever
         cell = cells.open_cell(client, "lev", model="active_layered", seed=seed,
-                               cfg={"lever": lever}, extra_tags=tags)
+                               cfg={"lever": lever, "torch_threads": seed + 1}, extra_tags=tags)
         tr.log_metrics(client, cell.run_id, tr.success_metrics(
             {m: (k, 30) for m, k in zip(tr.MOTIONS, ks, strict=True)}))
         tr.log_metrics(client, cell.run_id, {
@@ -245,7 +245,8 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None
     assert "| chunking | Active+Layered | picking | 0 1 | 25/30 27/30 | 52/60 | above" in md
     assert row["run_ids"] in md and len(row["run_ids"].split()) == 2  # the runs it names
     # the training of each lever, per seed: last validation joint loss, fit minutes
-    assert "| chunking | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 |" in md
+    # and the threads each seed's fit ran on (another thread count is another fit)
+    assert "| chunking | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 | 1 2 |" in md
     # and the commits of those runs only (the untagged run's is not among them)
     assert md.count("- Commit(s):") == 1 and set(frame["commits"]) == {row["commits"]}
     # on the test layouts there are no lever runs: one clear error

@@ -146,6 +146,8 @@ def load_runs(client: MlflowClient, experiment: str) -> pd.DataFrame:
                 # runs from before the tag existed were evaluated on the test layouts
                 "layout_set": t.get(tr.TAG_LAYOUT_SET, "test"),
                 "lever": t.get(tr.TAG_LEVER, ""),
+                # the fit depends on it (the order of the convolutions' sums): docs/models.md
+                "torch_threads": run.data.params.get("torch_threads", ""),
                 **run.data.metrics,
             })
         token = page.token
@@ -698,8 +700,9 @@ def _failures(runs: pd.DataFrame, motion: str) -> str:
 
 
 def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame) -> pd.DataFrame:
-    """Per (lever, model) of the lever table: each seed's last validation joint loss and fit
-    minutes (``-`` for a run that did not train: a reference, or a re-evaluation)."""
+    """Per (lever, model) of the lever table: each seed's last validation joint loss, fit
+    minutes and torch threads (``-`` for a run that did not train: a reference, or a
+    re-evaluation; threads ``-`` where the run does not record them)."""
     ids = {i for cell in frame["run_ids"] for i in str(cell).split()}
     used = runs[runs["run_id"].isin(ids)].sort_values("seed")
     rows = []
@@ -711,7 +714,10 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame) -> pd.DataFram
         rows.append(dict(lever=lever, model=model, seeds=" ".join(
             str(int(s)) for s in sub["seed"].dropna()),
             val_loss_joint=" ".join("-" if pd.isna(v) else f"{v:.2e}" for v in loss),
-            fit_min=" ".join("-" if pd.isna(v) else f"{v / 60:.0f}" for v in fit)))
+            fit_min=" ".join("-" if pd.isna(v) else f"{v / 60:.0f}" for v in fit),
+            threads=" ".join(str(v) if str(v) not in ("", "nan", "None") else "-"
+                             for v in (sub["torch_threads"] if "torch_threads" in sub
+                                       else none))))
     return pd.DataFrame(rows)
 
 
@@ -740,7 +746,8 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
     training = lever_training_frame(runs, frame)
     training["model"] = training["model"].map(lambda m: labels.get(m, m))
     training = training.rename(columns={
-        "val_loss_joint": "last val joint loss, per seed", "fit_min": "fit minutes, per seed"})
+        "val_loss_joint": "last val joint loss, per seed", "fit_min": "fit minutes, per seed",
+        "threads": "torch threads, per seed"})
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     commits = sorted({c for cs in frame["commits"] for c in str(cs).split()})  # runs used
 
@@ -751,7 +758,9 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise. A lever "
           "is taken only when it holds over three seeds.", "",
           _md_table(table), "",
-          "Training, per seed (`-`: a reference or a re-evaluation, which did not train):", "",
+          "Training, per seed (`-`: a reference or a re-evaluation, which did not train). A "
+          "fit at another thread count is another fit (docs/models.md): compare levers at the "
+          "same one.", "",
           _md_table(training.set_index("lever")), "",
           f"- Commit(s): {', '.join(commits) or '(none recorded)'}",
           "- Runs (per seed, in the seeds' order):",
