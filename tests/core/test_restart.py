@@ -79,6 +79,21 @@ def test_a_failing_check_restarts_from_the_next_seed_until_the_last_attempt(tmp_
     assert names == sorted(p.name for p in (tmp_path / "plain" / "checkpoints").iterdir())
 
 
+def test_a_resumed_fit_goes_on_in_its_attempt_within_the_same_budget(tmp_path, data) -> None:
+    """A fit killed in attempt 1 of max_restarts=1 resumes as attempt 1, the last: no check
+    runs again, however low its R^2 (the budget counts from the first attempt)."""
+    out = tmp_path / "run"
+    ckpt = _fit(data, out, 3, max_epochs=1)  # attempt 1's first epoch, as if killed there
+    write_attempt(out, 1)
+    resumed, _ = fit_model(
+        "active_single", {"path": data, "batch_size": 2},
+        {**TRAINER, "max_epochs": 3, "restart_check_epoch": 2, "max_restarts": 1},
+        out, 3, progress_bar=False, ckpt_path=ckpt,
+        restart_check=lambda: ObjectFoundCheck(str(data), 2, 0.05))
+    assert read_attempt(out) == 1
+    assert torch.load(resumed, map_location="cpu", weights_only=False)["epoch"] == 2  # 3 epochs
+
+
 def test_a_passing_check_changes_nothing(tmp_path, data) -> None:
     rec = Recorder()
     ckpt = _fit(data, tmp_path / "run", 0, logger=rec, restart_check_epoch=1,
@@ -87,6 +102,7 @@ def test_a_passing_check_changes_nothing(tmp_path, data) -> None:
     assert [m["restart/failed"] for _, m in rec.metrics if "restart/failed" in m] == [0.0]
     plain = _fit(data, tmp_path / "plain", 0)
     assert _same(_weights(ckpt), _weights(plain))
+    assert not (tmp_path / "plain" / "restart.json").exists()  # no check, no record
 
 
 def test_a_different_seed_gives_different_weights(tmp_path, data) -> None:

@@ -76,14 +76,16 @@ def fit_model(
     if t.restart_check_epoch and restart_check is None:
         raise ValueError("trainer.restart_check_epoch > 0 needs a restart_check (dava-train "
                          "gives the attention probe's); set trainer.restart_check_epoch=0")
-    # a resumed fit goes on with the attempt it was in (restart.json, written at each start)
+    # a resumed fit goes on with the attempt it was in (restart.json, written at each start
+    # while the check is on), and max_restarts counts every attempt since the first
     first = read_attempt(out) if ckpt_path is not None else 0
-    last = first + (t.max_restarts if t.restart_check_epoch else 0)
+    last = max(first, t.max_restarts) if t.restart_check_epoch else first
     for attempt in range(first, last + 1):
         check = None
         if attempt < last:  # the last attempt trains on whatever it finds
             check = restart_check()  # type: ignore[misc]
-        write_attempt(out, attempt)
+        if t.restart_check_epoch:
+            write_attempt(out, attempt)
         ckpt, trainer = _fit_once(name, model_keys, loss_keys, d, t, out,
                                   attempt_seed(seed, attempt), logger=logger,
                                   callbacks=[*callbacks, *([check] if check else [])],
