@@ -52,9 +52,8 @@ def data(tmp_path_factory, synth_writer) -> Path:
 def _fit(data: Path, out: Path, seed: int, logger=False, **trainer) -> Path:
     check = None
     if trainer.get("restart_check_epoch"):
-        def check() -> ObjectFoundCheck:
-            return ObjectFoundCheck(str(data), trainer["restart_check_epoch"],
-                                    trainer["restart_min_object_r2"])
+        check = ObjectFoundCheck.factory(str(data), trainer["restart_check_epoch"],
+                                         trainer["restart_min_object_r2"])
     ckpt, _ = fit_model("active_single", {"path": data, "batch_size": 2}, {**TRAINER, **trainer},
                         out, seed, logger=logger, progress_bar=False, restart_check=check)
     return ckpt
@@ -89,7 +88,7 @@ def test_a_resumed_fit_goes_on_in_its_attempt_within_the_same_budget(tmp_path, d
         "active_single", {"path": data, "batch_size": 2},
         {**TRAINER, "max_epochs": 3, "restart_check_epoch": 2, "max_restarts": 1},
         out, 3, progress_bar=False, ckpt_path=ckpt,
-        restart_check=lambda: ObjectFoundCheck(str(data), 2, 0.05))
+        restart_check=ObjectFoundCheck.factory(str(data), 2, 0.05))
     assert read_attempt(out) == 1
     assert torch.load(resumed, map_location="cpu", weights_only=False)["epoch"] == 2  # 3 epochs
 
@@ -151,3 +150,8 @@ def test_the_attempt_record_round_trips_and_a_corrupt_one_is_named(tmp_path) -> 
     (tmp_path / "run" / "restart.json").write_text("{not json")
     with pytest.raises(ValueError, match="restart.json"):
         read_attempt(tmp_path / "run")
+
+
+def test_the_object_check_names_a_dataset_without_object_projections() -> None:
+    with pytest.raises(ValueError, match=r"x\.h5: the restart check needs >= 3 episodes"):
+        ObjectFoundCheck([], 1, 0.05, source="x.h5")

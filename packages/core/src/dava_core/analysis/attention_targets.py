@@ -28,7 +28,7 @@ need no attention, so they are logged for every model, Vanilla FCN included.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -247,22 +247,31 @@ class AttentionProbeCallback(L.Callback):
 
 class ObjectFoundCheck(RestartCheck):
     """The restart check of ``trainer.restart_check_epoch`` (:mod:`dava_core.training.restart`):
-    after ``epoch`` epochs, ``attention/object_r2`` (:func:`probe_metrics`) on the dataset at
-    ``data_path`` (its training and validation episodes; no evaluation layout), against
+    after ``epoch`` epochs, ``attention/object_r2`` (:func:`probe_metrics`) on ``episodes``
+    (:func:`probe_episodes` of the training dataset ``source``; no evaluation layout), against
     ``min_r2``. A model without attention coordinates passes (nothing to check; a warning says
-    so)."""
+    so). :meth:`factory` reads the dataset once for every attempt's check."""
 
     name = "attention/object_r2"
 
-    def __init__(self, data_path: str, epoch: int, min_r2: float, max_episodes: int = 48) -> None:
+    def __init__(self, episodes: Sequence[Episode], epoch: int, min_r2: float,
+                 source: str = "the dataset") -> None:
         super().__init__(epoch, min_r2)
-        from dava_sim.dataset import read_dataset
-
-        self.episodes = probe_episodes(read_dataset(data_path), max_episodes)
-        if len(self.episodes) < 3 or "object" not in available_targets(self.episodes):
-            raise ValueError(f"{data_path}: the restart check needs >= 3 episodes with the "
+        if len(episodes) < 3 or "object" not in available_targets(episodes):
+            raise ValueError(f"{source}: the restart check needs >= 3 episodes with the "
                              "privileged object projections (re-collect with `dava-collect`), "
                              "or set trainer.restart_check_epoch=0")
+        self.episodes = list(episodes)
+
+    @classmethod
+    def factory(cls, data_path: str, epoch: int, min_r2: float, max_episodes: int = 48
+                ) -> Callable[[], ObjectFoundCheck]:
+        """A new check per call (one per attempt of a fit) on the dataset at ``data_path``,
+        read here, once."""
+        from dava_sim.dataset import read_dataset
+
+        episodes = probe_episodes(read_dataset(data_path), max_episodes)
+        return lambda: cls(episodes, epoch, min_r2, source=data_path)
 
     def measure(self, pl_module: L.LightningModule) -> float | None:
         try:

@@ -36,7 +36,7 @@ def restart_check(cfg: Any) -> Any:
         return None
     from dava_core.analysis.attention_targets import ObjectFoundCheck
 
-    return lambda: ObjectFoundCheck(str(cfg.data.path), int(t.restart_check_epoch),
+    return ObjectFoundCheck.factory(str(cfg.data.path), int(t.restart_check_epoch),
                                     float(t.restart_min_object_r2))
 
 

@@ -715,9 +715,7 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame) -> pd.DataFram
             str(int(s)) for s in sub["seed"].dropna()),
             val_loss_joint=" ".join("-" if pd.isna(v) else f"{v:.2e}" for v in loss),
             fit_min=" ".join("-" if pd.isna(v) else f"{v / 60:.0f}" for v in fit),
-            threads=" ".join(str(v) if str(v) not in ("", "nan", "None") else "-"
-                             for v in (sub["torch_threads"] if "torch_threads" in sub
-                                       else none))))
+            threads=" ".join(str(v) or "-" for v in sub["torch_threads"])))
     return pd.DataFrame(rows)
 
 

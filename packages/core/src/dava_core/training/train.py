@@ -109,7 +109,7 @@ def _log_restart_check(logger: Logger | bool, attempt: int, check: RestartCheck)
     """``restart/<the check's value, e.g. object_r2>`` (step = attempt) and ``restart/failed``
     (1 = restarted) into the run's logger: the run says which attempt its weights come from."""
     if isinstance(logger, Logger):
-        logger.log_metrics({f"restart/{check.name.rpartition('/')[2]}": float(check.value or 0.0),
+        logger.log_metrics({f"restart/{check.name.rpartition('/')[2]}": float(check.value),
                             "restart/failed": float(check.failed)}, step=attempt)
 
 
