@@ -211,7 +211,7 @@ def test_joint_feedback_feeds_the_mix_of_measured_joints_and_the_previous_comman
             want, _ = plain.step(ep.image[t][None], fed)
             np.testing.assert_array_equal(got, want)
             previous = got.astype(np.float64)
-    with pytest.raises(ValueError, match=r"joint_feedback must be in \[0, 1\]"):
+    with pytest.raises(ValueError, match=r"joint_feedback=1.5: must be in \[0, 1\]"):
         load_policy(ckpt, joint_feedback=1.5)
 
 
@@ -239,7 +239,7 @@ def test_held_joint_input_equals_the_teacher_forced_pass_on_held_joints(trained)
             out = module.model(img[None], jn[None])["joint"][0].numpy()
         want = module.normalizer.denormalize_joint_np(out)
         np.testing.assert_allclose(np.stack(got), want, rtol=1e-4, atol=1e-5)
-    with pytest.raises(ValueError, match="joint_input must be one of measured, held"):
+    with pytest.raises(ValueError, match="joint_input='frozen': valid: measured, held"):
         load_policy(ckpt, joint_input="frozen")
     with pytest.raises(ValueError, match="leave joint_feedback at 1"):
         load_policy(ckpt, joint_input="held", joint_feedback=0.5)

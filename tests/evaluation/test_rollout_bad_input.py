@@ -92,6 +92,14 @@ def test_layout_spec_errors(tmp_path, capsys) -> None:
                "does not exist")
 
 
+def test_closed_loop_input_flags_are_named(tmp_path, capsys) -> None:
+    """The flags' messages come from the policy's own check, in the flags' names."""
+    _cli_fails(["--expert", "--joint-feedback", "1.5"], tmp_path, capsys,
+               "--joint-feedback=1.5: must be in [0, 1]")
+    _cli_fails(["--expert", "--joint-input", "held", "--joint-feedback", "0.5"], tmp_path, capsys,
+               "leave --joint-feedback at 1")
+
+
 def test_a_layout_file_that_records_its_motion_is_checked_against_it(tmp_path, capsys) -> None:
     from dava_core.experiments.evaluate_cli import parse_layout_specs
 

@@ -41,6 +41,24 @@ from dava_core.models.registry import build_module
 
 JOINT_INPUTS = ("measured", "held")
 
+
+def closed_loop_input_problem(joint_feedback: float, joint_input: str, *,
+                              feedback_key: str = "joint_feedback",
+                              input_key: str = "joint_input") -> str | None:
+    """What is wrong with a closed-loop input setting, or None when it is valid.
+
+    The one check behind :class:`ModelPolicy`, ``eval.*`` config validation and ``dava-eval``'s
+    flags; each caller names its own keys, so the message names what the user typed."""
+    if not 0.0 <= float(joint_feedback) <= 1.0:
+        return (f"{feedback_key}={joint_feedback}: must be in [0, 1] (1 = the measured joints, "
+                "as in training)")
+    if joint_input not in JOINT_INPUTS:
+        return f"{input_key}={joint_input!r}: valid: {', '.join(JOINT_INPUTS)}"
+    if joint_input == "held" and float(joint_feedback) < 1.0:
+        return (f"{input_key}=held with {feedback_key}={joint_feedback}: a held input has no "
+                f"measured joints to filter; leave {feedback_key} at 1")
+    return None
+
 # Keys of a model's step output that are internal, not attention info for a rollout.
 _NOT_INFO = ("joint", "joint_chunk", "state")
 
@@ -74,15 +92,9 @@ class ModelPolicy:
 
     def __init__(self, module: SequenceLightningModule, device: str | torch.device = "cpu",
                  joint_feedback: float = 1.0, joint_input: str = "measured") -> None:
-        if not 0.0 <= float(joint_feedback) <= 1.0:
-            raise ValueError(f"joint_feedback must be in [0, 1] (1 = the measured joints), got "
-                             f"{joint_feedback}")
-        if joint_input not in JOINT_INPUTS:
-            raise ValueError(f"joint_input must be one of {', '.join(JOINT_INPUTS)}, got "
-                             f"{joint_input!r}")
-        if joint_input == "held" and float(joint_feedback) < 1.0:
-            raise ValueError("joint_input='held' feeds no measured joints to filter: leave "
-                             f"joint_feedback at 1, got {joint_feedback}")
+        problem = closed_loop_input_problem(joint_feedback, joint_input)
+        if problem:
+            raise ValueError(problem)
         self.joint_feedback = float(joint_feedback)
         self.joint_input = joint_input
         self._previous: np.ndarray | None = None

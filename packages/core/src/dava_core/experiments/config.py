@@ -289,18 +289,13 @@ def validate(cfg: Any, check_dataset: bool = True) -> None:
     _positive(cfg.eval.curve_trials_per_motion, "eval.curve_trials_per_motion")
     _positive(cfg.eval.attention_probe_every_n_epochs, "eval.attention_probe_every_n_epochs",
               allow_zero=True)
-    if not 0.0 <= float(cfg.eval.joint_feedback) <= 1.0:
-        raise ConfigError(f"eval.joint_feedback={cfg.eval.joint_feedback}: must be in [0, 1] "
-                          "(1 = the measured joints, as in training)")
-    from dava_core.evaluation.policy import JOINT_INPUTS
+    from dava_core.evaluation.policy import closed_loop_input_problem
 
-    if cfg.eval.joint_input not in JOINT_INPUTS:
-        raise ConfigError(f"eval.joint_input={cfg.eval.joint_input!r}: valid: "
-                          f"{', '.join(JOINT_INPUTS)}")
-    if cfg.eval.joint_input == "held" and float(cfg.eval.joint_feedback) < 1.0:
-        raise ConfigError(f"eval.joint_input=held with eval.joint_feedback="
-                          f"{cfg.eval.joint_feedback}: a held input has no measured joints to "
-                          "filter; leave eval.joint_feedback at 1")
+    problem = closed_loop_input_problem(cfg.eval.joint_feedback, cfg.eval.joint_input,
+                                        feedback_key="eval.joint_feedback",
+                                        input_key="eval.joint_input")
+    if problem:
+        raise ConfigError(problem)
     if cfg.eval.checkpoint != "last":
         raise ConfigError(f"eval.checkpoint={cfg.eval.checkpoint!r}: only 'last' is evaluated "
                           "(DESIGN: the primary number is the last checkpoint, never the best)")

@@ -281,12 +281,13 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
     if args.track and args.layouts:
         raise EvalInputError("--track records seeded layout sets only (--layout-set); a "
                              "--layouts file is not a set the lever table can compare")
-    if not 0.0 <= args.joint_feedback <= 1.0:
-        raise EvalInputError(f"--joint-feedback {args.joint_feedback}: must be in [0, 1] "
-                             "(1 = the measured joints)")
-    if args.joint_input == "held" and args.joint_feedback < 1.0:
-        raise EvalInputError("--joint-input held feeds no measured joints to filter: drop "
-                             "--joint-feedback")
+    from dava_core.evaluation.policy import closed_loop_input_problem
+
+    problem = closed_loop_input_problem(args.joint_feedback, args.joint_input,
+                                        feedback_key="--joint-feedback",
+                                        input_key="--joint-input")
+    if problem:
+        raise EvalInputError(problem)
     motions = list(args.motions)
     layouts = None
     if args.layouts and args.layout_set != "test":
