@@ -29,6 +29,21 @@ def test_default_uri_is_sqlite_under_the_repo(monkeypatch: pytest.MonkeyPatch,
     assert (tr.repo_root() / "packages" / "core").is_dir()
 
 
+def test_reports_name_files_without_the_machine(monkeypatch: pytest.MonkeyPatch,
+                                               tmp_path: Path) -> None:
+    """A committed report names a file under the workspace by its relative path, one elsewhere
+    by its name: no absolute path of the machine that wrote it."""
+    home = tmp_path / "home"
+    (home / "data").mkdir(parents=True)
+    monkeypatch.setenv("DAVA_HOME", str(home))
+    assert tr.workspace_label(home / "data" / "quick.h5") == "data/quick.h5"
+    assert tr.workspace_label(tmp_path / "elsewhere" / "x.h5") == "x.h5"
+    uri = tr.default_tracking_uri(home)
+    assert tr.store_label(uri) == "`sqlite:///mlruns/mlflow.db` (under the repo)"
+    assert tr.store_label(f"sqlite:///{tmp_path}/other.db") == "`sqlite:///other.db`"
+    assert tr.store_label("http://example:5000") == "`http://example:5000`"
+
+
 def test_cell_new_then_skip_then_resume(tracking_uri: str) -> None:
     client = tr.connect(tracking_uri)
     cell = cells.open_cell(client, "exp", model="active_layered", seed=0, cfg=CFG, preset="smoke",

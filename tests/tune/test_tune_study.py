@@ -70,6 +70,7 @@ def test_three_trial_smoke_study_completes_and_reports(home: Path) -> None:
         assert (report / f).is_file() and (report / f).stat().st_size > 0, f
     md = (report / "trials.md").read_text()
     assert f"best: trial {best.number}" in md and md.count("| COMPLETE |") == 3
+    assert str(home) not in md and "(under the repo)" in md  # no machine path in a report
 
     # The same command again: the study is done, nothing more runs.
     assert tune.run(["smoke"]) == 0

@@ -593,7 +593,7 @@ def write_report(client: MlflowClient, experiment: str, out: Path,
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     md = [
         f"# Motion success rate — experiment `{experiment}`, {layout_set} layouts", "",
-        f"Generated {stamp} by `dava-report` from {_store_label(client.tracking_uri)}. Each "
+        f"Generated {stamp} by `dava-report` from {tr.store_label(client.tracking_uri)}. Each "
         "cell: k/n per seed; mean ± std of k over seeds (with several seeds); Wilson 95% "
         "interval of the rate pooled over seeds. The blind reference replays each motion's mean "
         "training command sequence open loop (told the motion, seeing nothing).", "",
@@ -619,20 +619,6 @@ def write_report(client: MlflowClient, experiment: str, out: Path,
     ]
     files.md.write_text("\n".join(md))
     return dataclasses.replace(files, figure=figure if has_fig else None)
-
-
-def _store_label(uri: str) -> str:
-    """The tracking store as a report names it: a sqlite file under the repo by its relative
-    path (a report must not name the machine it ran on), anything else as it is."""
-    prefix = "sqlite:///"
-    if uri.startswith(prefix):
-        path = Path(uri[len(prefix):])
-        try:
-            return f"`sqlite:///{path.resolve().relative_to(tr.repo_root().resolve())}` " \
-                   "(under the repo)"
-        except ValueError:
-            return f"`sqlite:///{path.name}`"
-    return f"`{uri}`"
 
 
 # --- the lever table ----------------------------------------------------------------------------

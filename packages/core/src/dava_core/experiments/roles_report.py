@@ -161,7 +161,7 @@ def write_roles(client: tr.MlflowClient, experiment: str, data_path: Path, out: 
     lines += ["## Provenance", "",
               *[f"- {r.model} seed {r.seed}: MLflow run `{r.run_id}`" for r in runs.itertuples()],
               f"- commit(s) of the runs: {', '.join(f'`{c}`' for c in commits)}",
-              f"- dataset: `{data_path}`", ""]
+              f"- dataset: `{tr.workspace_label(data_path)}`", ""]
     md.write_text("\n".join(lines))
     return md, csv
 

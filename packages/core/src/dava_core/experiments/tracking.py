@@ -117,6 +117,28 @@ def repo_root(honour_env: bool = True) -> Path:
     return Path.cwd().resolve()
 
 
+def workspace_label(path: str | Path) -> str:
+    """A file as a committed report names it: relative to :func:`repo_root` when under it, else
+    by its name alone (a report must not name the machine or the user that wrote it)."""
+    p = Path(path).expanduser().resolve()
+    try:
+        return str(p.relative_to(repo_root().resolve()))
+    except ValueError:
+        return p.name
+
+
+def store_label(uri: str) -> str:
+    """A store's URI (MLflow's or Optuna's) as a committed report names it: a sqlite file by
+    :func:`workspace_label`, anything else as it is (pass a server URL through a password
+    filter first)."""
+    prefix = "sqlite:///"
+    if uri.startswith(prefix):
+        path = Path(uri[len(prefix):])
+        under = path.expanduser().resolve().is_relative_to(repo_root().resolve())
+        return f"`sqlite:///{workspace_label(path)}`" + (" (under the repo)" if under else "")
+    return f"`{uri}`"
+
+
 def default_tracking_uri(root: Path | None = None) -> str:
     """``sqlite:///<root>/mlruns/mlflow.db``."""
     return f"sqlite:///{(root or repo_root()) / 'mlruns' / 'mlflow.db'}"

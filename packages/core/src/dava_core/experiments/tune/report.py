@@ -12,6 +12,8 @@ from typing import Any
 import optuna
 from optuna.trial import TrialState
 
+from dava_core.experiments.tracking import store_label
+
 from .spec import ATTR_EPOCHS, ATTR_RUN, ATTR_WORKER, TuneSpec, _override_value
 from .storage import safe_url
 from .study import best_trial
@@ -51,7 +53,7 @@ def write_report(study: optuna.Study, out_dir: Path, spec: TuneSpec | None = Non
                   f"({spec.direction}), pruning on `{spec.pruning_metric}`",
                   f"- budget: {spec.n_trials} finished (COMPLETE + PRUNED) trials"]
     if storage_url:
-        lines.append(f"- storage: `{safe_url(storage_url)}`")
+        lines.append(f"- storage: {store_label(safe_url(storage_url))}")
     lines.append("- trials: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v))
     if best is not None:
         lines.append(f"- best: trial {best.number}, value {best.value:.6g}, "
