@@ -144,12 +144,14 @@ collect: install
 	$(BIN)/dava-collect --out data/quick.h5 $(QUICK_COLLECT)
 
 # The fast tier: everything but the tests marked slow (training runs, sweeps, studies, the
-# full expert protocol). test-full is the whole suite. Both in two worker processes.
+# full expert protocol). test-full is the whole suite. Both in two worker processes, and both
+# end with the slowest tests (the suite must stay under 20 minutes on 2 cores: see which).
+PYTEST_DURATIONS ?= --durations=15
 test: install
-	$(BIN)/python -m pytest -m "not slow" $(PYTEST_WORKERS)
+	$(BIN)/python -m pytest -m "not slow" $(PYTEST_WORKERS) $(PYTEST_DURATIONS)
 
 test-full: install
-	$(BIN)/python -m pytest $(PYTEST_WORKERS)
+	$(BIN)/python -m pytest $(PYTEST_WORKERS) $(PYTEST_DURATIONS)
 
 lint: install
 	$(BIN)/ruff check packages tests benchmarks
