@@ -147,3 +147,45 @@ def test_the_cluster_environment_is_given_not_detected(monkeypatch) -> None:
     assert isinstance(env, SLURMEnvironment) and env.auto_requeue is False
     monkeypatch.setenv("SLURM_JOB_NAME", "interactive")  # an salloc shell: not a batch task
     assert type(cluster_environment()) is LightningEnvironment
+
+
+def test_global_grad_norm_is_the_norm_clipping_sees() -> None:
+    from dava_core.training.update_monitor import global_grad_norm
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(4, 3), torch.nn.Linear(3, 2))
+    assert global_grad_norm(net) == 0.0  # no gradient yet
+    net(torch.randn(5, 4)).square().sum().backward()
+    want = float(torch.nn.utils.clip_grad_norm_(net.parameters(), float("inf")))
+    assert global_grad_norm(net) == pytest.approx(want, rel=1e-6)
+
+
+def test_the_update_monitor_logs_before_clipping_and_changes_no_weight(
+        tmp_path, synth_writer, monkeypatch) -> None:
+    """train/grad_norm (mean), train/grad_norm_max and train/clipped per epoch, measured before
+    the Trainer clips, and train/lr; with the monitor swapped out the weights are the same bit
+    for bit."""
+    import dava_core.training.train as train_mod
+
+    path = synth_writer(tmp_path, lengths=(6, 6, 6, 6), val_lengths=())
+
+    def fit(run: str, clip: float) -> tuple[dict[str, float], dict[str, torch.Tensor]]:
+        _, trainer = train_mod.fit_model(
+            "passive_single", {"path": path, "batch_size": 2},
+            {"max_epochs": 2, "lr": 1e-2, "accelerator": "cpu", "gradient_clip_val": clip},
+            tmp_path / run, progress_bar=False)
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+        return metrics, {k: v.clone() for k, v in trainer.lightning_module.state_dict().items()}
+
+    loose, weights = fit("loose", 1e6)
+    assert 0 < loose["train/grad_norm"] <= loose["train/grad_norm_max"] < 1e6
+    assert loose["train/clipped"] == 0.0
+    assert loose["train/lr"] == pytest.approx(1e-2)  # the constant schedule's
+    tight, _ = fit("tight", 1e-9)  # every update's norm is over the limit
+    assert tight["train/clipped"] == 1.0 and tight["train/grad_norm"] > 1e-9
+
+    monkeypatch.setattr(train_mod, "UpdateMonitor", L.Callback)
+    plain, plain_weights = fit("plain", 1e6)
+    assert "train/grad_norm" not in plain
+    assert plain_weights.keys() == weights.keys()
+    assert all(torch.equal(plain_weights[k], weights[k]) for k in weights)

@@ -38,7 +38,9 @@ has that method),
 ``normalizer`` (``Normalizer.to_dict()`` of the training
 split) and ``image_size`` ([H, W], informative). Subclasses read ``self.loss_cfg`` (a dict).
 
-Logged per epoch: ``train/<key>`` and ``val/<key>`` for every key of ``compute_losses``.
+Logged per epoch: ``train/<key>`` and ``val/<key>`` for every key of ``compute_losses``; and,
+from ``fit_model``, each update's gradient norm and learning rate
+(``dava_core.training.update_monitor``).
 Gradient clipping is a Trainer setting (``gradient_clip_val``), see ``dava_core.training.train``.
 """
 

@@ -34,6 +34,7 @@ from dava_core.models.registry import build_module, split_model_keys
 from dava_core.training.config import TrainerConfig
 from dava_core.training.precision import resolve_precision
 from dava_core.training.restart import RestartCheck, attempt_seed, read_attempt, write_attempt
+from dava_core.training.update_monitor import UpdateMonitor
 
 
 def fit_model(
@@ -133,7 +134,7 @@ def _fit_once(name: str, model_keys: dict[str, Any], loss_keys: dict[str, Any], 
                               auto_insert_metric_name=False, monitor=None, save_top_k=1,
                               save_last=True, every_n_epochs=t.checkpoint_every_n_epochs,
                               save_on_train_epoch_end=True)
-    cbs: list[Callback] = [ckpt_cb, *callbacks]
+    cbs: list[Callback] = [ckpt_cb, UpdateMonitor(), *callbacks]
     if progress_bar:
         cbs.append(RichProgressBar())
     kwargs: dict[str, Any] = dict(
