@@ -197,7 +197,7 @@ def test_report_shows_one_layout_set(tracking_uri: str, tmp_path: Path,
         capsys.readouterr().err
 
 
-def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None:
+def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys) -> None:
     """dava-report --levers: per lever and model, counts per seed and pooled, and the verdict
     against the baseline lever of the same model, from the runs' dava.lever tags."""
     client = tr.connect(tracking_uri)
@@ -252,3 +252,35 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path) -> None
     # on the test layouts there are no lever runs: one clear error
     assert report.main(["--experiment", "lev", "--levers", "--layout-set", "test", "--out",
                         str(out), "--tracking-uri", tracking_uri]) == 2
+
+    # a baseline composed of named runs (say, the plain fits at the levers' thread count):
+    # chunking's seed 0 and baseline's seed 1, by id prefix, whatever their tags
+    ids = {(r.lever, int(r.seed)): r.run_id for r in report.load_runs(client, "lev").itertuples()
+           if r.model == "active_layered" and r.lever}
+    composed = [ids[("chunking", 0)][:10], ids[("baseline", 1)]]
+    assert report.main(["--experiment", "lev", "--levers", "--baseline", "plain", "--out",
+                        str(out), "--tracking-uri", tracking_uri,
+                        "--baseline-runs", *composed]) == 0
+    vs = pd.read_csv(out / "lev-levers-vs-plain" / "levers.csv")
+    plain = vs[(vs.lever == "plain") & (vs.motion == "picking")].iloc[0]
+    assert (plain["per_seed"], plain["count"]) == ("25/30 7/30", 32)
+    chunk = vs[(vs.lever == "chunking") & (vs.motion == "picking")].iloc[0]
+    assert chunk["vs_baseline"] == "above plain"  # 52/60 against 32/60
+    old_base = vs[(vs.lever == "baseline") & (vs.model == "active_layered")]
+    assert set(old_base["vs_baseline"].str.endswith("plain")) == {True}
+    # the blind reference keeps its own lever; the main table is not overwritten
+    assert "mean_plan" in set(vs[vs.lever == "baseline"]["model"])
+    assert set(pd.read_csv(out / "lev-levers" / "levers.csv")["lever"]) == {"baseline",
+                                                                           "chunking"}
+    capsys.readouterr()
+    for extra, needle in (
+            (["--baseline-runs", "ffff0000"], "no run(s) of the experiment start with it"),
+            (["--baseline-runs", ids[("chunking", 0)], ids[("baseline", 0)]],
+             "are the same model and seed"),
+            (["--baseline-runs", ""], "run(s) of the experiment start with it")):
+        assert report.main(["--experiment", "lev", "--levers", "--out", str(out),
+                            "--tracking-uri", tracking_uri, *extra]) == 2
+        assert needle in capsys.readouterr().err, extra
+    assert report.main(["--experiment", "lev", "--out", str(out), "--tracking-uri",
+                        tracking_uri, "--baseline-runs", ids[("baseline", 0)]]) == 2
+    assert "give --levers too" in capsys.readouterr().err

@@ -624,13 +624,41 @@ def write_report(client: MlflowClient, experiment: str, out: Path,
 # --- the lever table ----------------------------------------------------------------------------
 
 
+def with_baseline_runs(runs: pd.DataFrame, run_ids: Sequence[str], baseline: str,
+                       layout_set: str = "selection") -> pd.DataFrame:
+    """``runs`` with the ``baseline`` lever of each named run's model made of exactly the named
+    runs (full ids or unique prefixes; each FINISHED on ``layout_set``, one per model and seed),
+    whatever lever they are tagged with: a baseline composed of plain fits of the recipe, such
+    as one at the lever's thread count. Other models' ``baseline`` runs are kept."""
+    chosen = []
+    for rid in run_ids:
+        hits = runs[runs["run_id"].astype(str).str.startswith(rid)]
+        if len(hits) != 1:
+            raise ReportError(f"--baseline-runs {rid}: {'no' if hits.empty else len(hits)} "
+                              "run(s) of the experiment start with it; give a longer id")
+        row = hits.iloc[0]
+        if row["status"] != "FINISHED" or row.get("layout_set", "test") != layout_set:
+            raise ReportError(f"--baseline-runs {rid}: run {row['run_id']} is {row['status']} "
+                              f"on the {row.get('layout_set', 'test')} layouts; a baseline run "
+                              f"must be FINISHED on the {layout_set} layouts")
+        chosen.append(row)
+    picked = pd.DataFrame(chosen)
+    twice = picked[picked.duplicated(["model", "seed"], keep=False)]
+    if not twice.empty:
+        raise ReportError(f"--baseline-runs: runs {' '.join(twice['run_id'])} are the same "
+                          "model and seed; give one run per seed")
+    keep = runs[~((runs["lever"].astype(str) == baseline) & runs["model"].isin(picked["model"]))]
+    return pd.concat([keep, picked.assign(lever=baseline)], ignore_index=True)
+
+
 def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
                 baseline: str = "baseline") -> pd.DataFrame:
     """One row per (lever, model, motion) from the runs tagged ``dava.lever`` and evaluated on
     ``layout_set`` (FINISHED, with success metrics; the newest per lever, model and seed):
     per-seed counts, the pooled count, and against the ``baseline`` lever of the same model
     the difference of the pooled rates, its Newcombe interval and one-sided Fisher p-values
-    (``above``/``below`` at p < 0.05, else ``≈``)."""
+    (``above``/``below`` at p < 0.05, else ``≈``). :func:`with_baseline_runs` composes the
+    baseline from named runs first."""
     ok = runs[(runs["status"] == "FINISHED") & (runs["lever"].astype(str) != "")
               & (runs.get("layout_set", "test") == layout_set)]
     ok = ok[[_has_success(r) for _, r in ok.iterrows()]] if len(ok) else ok
@@ -706,14 +734,20 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame) -> pd.DataFram
 
 
 def write_lever_table(client: MlflowClient, experiment: str, out: Path,
-                      layout_set: str = "selection", baseline: str = "baseline") -> Path:
-    """``<out>/<experiment>-levers/levers.{md,csv}`` from the experiment's lever runs."""
+                      layout_set: str = "selection", baseline: str = "baseline",
+                      baseline_runs: Sequence[str] = ()) -> Path:
+    """``<out>/<experiment>-levers/levers.{md,csv}`` from the experiment's lever runs; against
+    another baseline than ``baseline`` (or one composed of ``baseline_runs``):
+    ``<out>/<experiment>-levers-vs-<baseline>/``, beside the main table."""
     runs = load_runs(client, experiment)
+    if baseline_runs:
+        runs = with_baseline_runs(runs, baseline_runs, baseline, layout_set)
     frame = lever_frame(runs, layout_set, baseline)
     if frame.empty:
         raise ReportError(f"experiment {experiment!r} has no FINISHED run tagged with a lever "
                           f"(tracking.lever=...) on the {layout_set} layouts")
-    folder = Path(out) / f"{tr._slug(experiment)}-levers"
+    suffix = "" if baseline == "baseline" and not baseline_runs else f"-vs-{tr._slug(baseline)}"
+    folder = Path(out) / f"{tr._slug(experiment)}-levers{suffix}"
     folder.mkdir(parents=True, exist_ok=True)
     frame.to_csv(folder / "levers.csv", index=False)
     labels = dict(columns())
@@ -772,14 +806,25 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "default layout set: selection")
     parser.add_argument("--baseline", default="baseline",
                         help="the lever the others are compared with (--levers; default "
-                             "baseline)")
+                             "baseline); another one writes reports/<experiment>-levers-vs-"
+                             "<name>/")
+    parser.add_argument("--baseline-runs", nargs="+", default=(), metavar="RUN_ID",
+                        help="--levers: the baseline is these runs (one per seed; ids or "
+                             "unique prefixes), whatever lever they are tagged with, named "
+                             "--baseline in the table: e.g. plain fits of the recipe at the "
+                             "levers' thread count")
     args = parser.parse_args(argv)
+    if args.baseline_runs and not args.levers:
+        print("dava-report: error: --baseline-runs composes the baseline of a lever table: "
+              "give --levers too", file=sys.stderr)
+        return 2
     if args.levers:
         try:
             client = tr.connect(args.tracking_uri)
             path = write_lever_table(client, args.experiment,
                                      args.out or tr.repo_root() / "reports",
-                                     args.layout_set or "selection", args.baseline)
+                                     args.layout_set or "selection", args.baseline,
+                                     args.baseline_runs)
         except (ReportError, tr.TrackingError) as exc:
             print(f"dava-report: error: {exc}", file=sys.stderr)
             return 2
