@@ -197,6 +197,16 @@ def test_report_shows_one_layout_set(tracking_uri: str, tmp_path: Path,
         capsys.readouterr().err
 
 
+def test_loss_jump_is_the_rise_above_the_best_so_far() -> None:
+    assert report.loss_jump([(0, 0, 1.0), (1, 1, 0.5), (2, 2, 0.2)]) == 1.0  # falls throughout
+    assert report.loss_jump([(0, 0, 1.0), (1, 1, 0.1), (2, 2, 0.5), (3, 3, 0.05)]) == \
+        pytest.approx(5.0)
+    # a step logged twice (a resumed fit): the later entry counts, whatever the order given
+    assert report.loss_jump([(9, 1, 0.1), (0, 0, 1.0), (1, 1, 0.9), (2, 2, 0.2)]) == \
+        pytest.approx(2.0)
+    assert math.isnan(report.loss_jump([(0, 0, 1.0)]))
+
+
 def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys) -> None:
     """dava-report --levers: per lever and model, counts per seed and pooled, and the verdict
     against the baseline lever of the same model, from the runs' dava.lever tags."""
@@ -215,6 +225,10 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
         tr.log_metrics(client, cell.run_id, {
             "failure/picking/never_grasped": 30 - ks[0] - 2, "failure/picking/not_lifted": 2,
             tr.VAL_LOSS_JOINT: 1e-3 * (seed + 1), "time/fit_s": 600.0 * (seed + 1)})
+        if lever == "chunking":  # a spike at epoch 3 for seed 0: 6.0 after a best of 0.4
+            curve = [1.0, 0.5, 0.4, 6.0 if seed == 0 else 0.35, 0.3]
+            for epoch, loss in enumerate(curve):
+                tr.log_metrics(client, cell.run_id, {"train/loss": loss}, step=epoch)
         cells.finish_run(client, cell.run_id)
     for seed in (0, 1, 2):  # the blind reference at three seeds: the same trials each time
         cell = cells.open_cell(client, "lev", model="mean_plan", seed=seed, cfg={},
@@ -246,7 +260,10 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
     assert row["run_ids"] in md and len(row["run_ids"].split()) == 2  # the runs it names
     # the training of each lever, per seed: last validation joint loss, fit minutes
     # and the threads each seed's fit ran on (another thread count is another fit)
-    assert "| chunking | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 | 1 2 |" in md
+    # and the largest rise of the training loss above its best so far (- : none logged)
+    assert "| chunking | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 | 1 2 | x15.0 x1.0 |" \
+        in md
+    assert "| baseline | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 | 1 2 | - - |" in md
     # and the commits of those runs only (the untagged run's is not among them)
     assert md.count("- Commit(s):") == 1 and set(frame["commits"]) == {row["commits"]}
     # on the test layouts there are no lever runs: one clear error

@@ -713,10 +713,31 @@ def _failures(runs: pd.DataFrame, motion: str) -> str:
     return ", ".join(f"{k} {v}" for v, k in ranked)
 
 
-def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame) -> pd.DataFrame:
+def loss_jump(history: Sequence[tuple[int, int, float]]) -> float:
+    """The largest ratio of an epoch's training loss to the lowest of the epochs before it
+    (1.0: never above its best so far; 10 or more: an update that went too far, a spike), from
+    ``(timestamp, step, value)`` entries; where a step was logged more than once (a resumed or
+    restarted fit), its last entry counts. NaN with fewer than two epochs."""
+    last: dict[int, float] = {}
+    for _, step, value in sorted(history):
+        last[int(step)] = float(value)
+    values = [last[k] for k in sorted(last)]
+    if len(values) < 2:
+        return float("nan")
+    best, jump = values[0], 1.0
+    for v in values[1:]:
+        if best > 0:
+            jump = max(jump, v / best)
+        best = min(best, v)
+    return jump
+
+
+def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame,
+                         jumps: dict[str, float] | None = None) -> pd.DataFrame:
     """Per (lever, model) of the lever table: each seed's last validation joint loss, fit
-    minutes and torch threads (``-`` for a run that did not train: a reference, or a
-    re-evaluation; threads ``-`` where the run does not record them)."""
+    minutes, torch threads and, given ``jumps`` (run id -> :func:`loss_jump`), the largest
+    training-loss jump (``-`` for a run that did not train: a reference, or a re-evaluation;
+    threads ``-`` where the run does not record them)."""
     ids = {i for cell in frame["run_ids"] for i in str(cell).split()}
     used = runs[runs["run_id"].isin(ids)].sort_values("seed")
     rows = []
@@ -729,7 +750,10 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame) -> pd.DataFram
             str(int(s)) for s in sub["seed"].dropna()),
             val_loss_joint=" ".join("-" if pd.isna(v) else f"{v:.2e}" for v in loss),
             fit_min=" ".join("-" if pd.isna(v) else f"{v / 60:.0f}" for v in fit),
-            threads=" ".join(str(v) or "-" for v in sub["torch_threads"])))
+            threads=" ".join(str(v) or "-" for v in sub["torch_threads"]),
+            loss_jump=" ".join(
+                "-" if pd.isna(j := (jumps or {}).get(str(r), float("nan"))) else f"x{j:.1f}"
+                for r in sub["run_id"])))
     return pd.DataFrame(rows)
 
 
@@ -761,11 +785,16 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
             else EMPTY for r in frame.itertuples()],
         "failures (pooled)": frame["failures"].replace("", EMPTY),
     }).set_index("lever")
-    training = lever_training_frame(runs, frame)
+    used_ids = sorted({i for cell in frame["run_ids"] for i in str(cell).split()})
+    jumps = {rid: loss_jump([(m.timestamp, m.step, m.value)
+                             for m in client.get_metric_history(rid, "train/loss")])
+             for rid in used_ids}
+    training = lever_training_frame(runs, frame, jumps)
     training["model"] = training["model"].map(lambda m: labels.get(m, m))
     training = training.rename(columns={
         "val_loss_joint": "last val joint loss, per seed", "fit_min": "fit minutes, per seed",
-        "threads": "torch threads, per seed"})
+        "threads": "torch threads, per seed",
+        "loss_jump": "largest train-loss jump, per seed"})
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     commits = sorted({c for cs in frame["commits"] for c in str(cs).split()})  # runs used
 
@@ -778,7 +807,9 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           _md_table(table), "",
           "Training, per seed (`-`: a reference or a re-evaluation, which did not train). A "
           "fit at another thread count is another fit (docs/models.md): compare levers at the "
-          "same one.", "",
+          "same one. The largest train-loss jump is the most an epoch's training loss rose "
+          "above the lowest before it (x1.0: never; x10 or more: a spike, an update that went "
+          "too far).", "",
           _md_table(training.set_index("lever")), "",
           f"- Commit(s): {', '.join(commits) or '(none recorded)'}",
           "- Runs (per seed, in the seeds' order):",
