@@ -46,7 +46,7 @@ def list_artifacts(client: tr.MlflowClient, run_id: str) -> set[str]:
     found: set[str] = set()
     stack: list[str | None] = [None]
     while stack:
-        for info in client.listlist_artifacts(run_id, stack.pop()):
+        for info in client.list_artifacts(run_id, stack.pop()):
             (stack.append(info.path) if info.is_dir else found.add(info.path))
     return found
 
