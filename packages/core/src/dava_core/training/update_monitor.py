@@ -1,8 +1,8 @@
 """``UpdateMonitor``: each update's gradient size before clipping, and its learning rate,
 logged per epoch.
 
-A loss spike (the training loss of an epoch 10-40x the one before, seen in 200-epoch fits of
-the quick recipe at its peak learning rate) is an update that went too far; whether it came
+A loss spike (an epoch's training loss 40-60x its best so far, seen in 200-epoch fits of the
+quick recipe at its peak learning rate) is an update that went too far; whether it came
 with a large gradient, and how often clipping acts, is what tells a learning-rate problem from
 a data one. Logged per epoch, beside ``train/loss``:
 
@@ -25,9 +25,10 @@ from lightning.pytorch.callbacks import Callback
 
 
 def global_grad_norm(module: torch.nn.Module) -> float:
-    """The L2 norm of every parameter gradient of ``module`` taken as one vector (0: none)."""
-    norms = [p.grad.detach().float().norm() for p in module.parameters() if p.grad is not None]
-    return float(torch.linalg.vector_norm(torch.stack(norms))) if norms else 0.0
+    """The L2 norm of every parameter gradient of ``module`` taken as one vector (0: none):
+    torch's own total norm, the one ``clip_grad_norm_`` compares with its limit."""
+    return float(torch.nn.utils.get_total_norm(
+        [p.grad.detach() for p in module.parameters() if p.grad is not None]))
 
 
 class UpdateMonitor(Callback):
