@@ -13,6 +13,8 @@
     dava-eval --checkpoint last.ckpt --layouts rake.yaml   # written by dava-layouts --motion M:
                                                            # evaluated for M only
     dava-eval --checkpoint last.ckpt --layouts picking=a.yaml dragging=b.json
+    dava-eval --run-id 3f2a... 8c1d... 77e0... --layout-set selection --data data/quick.h5 \
+        --ensemble-reduce median     # several runs as one policy (evaluation/ensemble.py)
 
 Writes ``<out>/trials.csv`` (one row per trial), ``<out>/metrics.json``
 (``success/<motion>/{count,trials,rate}``), ``<out>/videos/<motion>_trial<k>.mp4`` for the
@@ -32,6 +34,7 @@ from typing import Any
 
 from dava_sim.layouts import MOTIONS, Layout, LayoutError, load_layout_set
 
+from dava_core.evaluation.ensemble import REDUCTIONS
 from dava_core.evaluation.layout_sets import LAYOUT_SETS, dataset_collection_seed, layout_set
 from dava_core.evaluation.results import EvalResult
 from dava_core.evaluation.rollout import JOINT_DIM, run_protocol
@@ -142,12 +145,16 @@ def _find_checkpoint(client: Any, run_id: str) -> str:
 def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dava-eval", description=__doc__.split("\n")[0])
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", type=Path, help="Lightning checkpoint (.ckpt) of a model")
-    src.add_argument("--run-id", help="MLflow run whose checkpoint to evaluate")
+    src.add_argument("--checkpoint", type=Path, nargs="+",
+                     help="Lightning checkpoint (.ckpt) of a model; several: run as an ensemble")
+    src.add_argument("--run-id", nargs="+",
+                     help="MLflow run whose checkpoint to evaluate; several: run as an ensemble")
     src.add_argument("--expert", action="store_true", help="evaluate the scripted expert")
     src.add_argument("--mean-plan", type=Path, metavar="DATASET",
                      help="the blind reference: each motion's mean training command sequence "
                           "of DATASET (.h5), replayed open loop")
+    p.add_argument("--ensemble-reduce", choices=REDUCTIONS, default="mean",
+                   help="how an ensemble's commands are combined, joint by joint (mean)")
     p.add_argument("--artifact-path", help="checkpoint path inside the run (default: last.ckpt)")
     p.add_argument("--tracking-uri", help="MLflow store (default: the repo's sqlite file)")
     p.add_argument("--layouts", nargs="+", metavar="[MOTION=]FILE",
@@ -193,12 +200,12 @@ def track_result(args: argparse.Namespace, result: EvalResult) -> str:
     client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
     model, seed, tags = ("expert", "0", {}) if args.expert else ("mean_plan", "0", {})
     if args.run_id:
-        src = client.get_run(args.run_id).data.tags
-        model, seed = src.get(tr.TAG_MODEL, "unknown"), src.get(tr.TAG_SEED, "")
-        tags = {"dava.source_run": args.run_id, tr.TAG_PRESET: src.get(tr.TAG_PRESET, ""),
-                tr.TAG_DATASET_CHECKSUM: src.get(tr.TAG_DATASET_CHECKSUM, "")}
+        model, seed, tags = _source_tags(client, args.run_id)
+        if len(args.run_id) > 1:
+            tags["dava.ensemble_reduce"] = args.ensemble_reduce
     elif args.checkpoint is not None:
-        model, seed, tags = "checkpoint", "", {"dava.checkpoint": str(args.checkpoint)}
+        model, seed = "checkpoint", ""
+        tags = {"dava.checkpoint": " ".join(str(c) for c in args.checkpoint)}
     exp = tr.get_or_create_experiment(client, args.track)
     run = client.create_run(exp, run_name=f"{model}-s{seed}/eval", tags={
         tr.TAG_MODEL: model, tr.TAG_SEED: seed, tr.TAG_LAYOUT_SET: args.layout_set,
@@ -209,6 +216,36 @@ def track_result(args: argparse.Namespace, result: EvalResult) -> str:
     tr.log_metrics(client, run.info.run_id, {**result.metrics(), **result.failure_metrics()})
     client.set_terminated(run.info.run_id, status="FINISHED")
     return str(run.info.run_id)
+
+
+def _source_tags(client: Any, run_ids: Sequence[str]) -> tuple[str, str, dict[str, str]]:
+    """Model, seed and tags of a tracked evaluation of ``run_ids``' checkpoints.
+
+    One run: its model and seed. An ensemble: the members' common model, the smallest member
+    seed as the ensemble's seed (ensembles of disjoint seeds get distinct ones) and every
+    member's seed in ``dava.ensemble_seeds``. Members of different models, presets or datasets
+    are refused: the lever table would put the result in a row it does not belong to."""
+    from dava_core.experiments import tracking as tr
+
+    members = [client.get_run(r).data.tags for r in run_ids]
+    keys = (tr.TAG_MODEL, tr.TAG_PRESET, tr.TAG_DATASET_CHECKSUM)
+    for key in keys:
+        values = sorted({m.get(key, "") for m in members})
+        if len(values) > 1:
+            raise EvalInputError(f"--run-id: the ensemble's runs differ in {key} ({values}); "
+                                 "an ensemble is of one model, preset and dataset")
+    seeds = [m.get(tr.TAG_SEED, "") for m in members]
+    tags = {tr.TAG_PRESET: members[0].get(tr.TAG_PRESET, ""),
+            tr.TAG_DATASET_CHECKSUM: members[0].get(tr.TAG_DATASET_CHECKSUM, ""),
+            "dava.source_run": " ".join(run_ids)}
+    seed = seeds[0]
+    if len(run_ids) > 1:
+        if len(set(seeds)) < len(seeds) or not all(s.lstrip("-").isdigit() for s in seeds):
+            raise EvalInputError(f"--run-id: an ensemble's runs need distinct integer seeds, got "
+                                 f"{seeds}")
+        seed = str(min(int(s) for s in seeds))
+        tags[tr.TAG_ENSEMBLE_SEEDS] = ",".join(sorted(seeds, key=int))
+    return members[0].get(tr.TAG_MODEL, "unknown"), seed, tags
 
 
 def _horizons(specs: Sequence[str] | None, motions: Sequence[str]) -> dict[str, int]:
@@ -240,15 +277,27 @@ def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, in
             return MeanPlanPolicy.from_dataset(args.mean_plan), (64, 64)
         except DatasetError as exc:
             raise EvalInputError(str(exc)) from None
+    from dava_core.evaluation.ensemble import EnsemblePolicy
     from dava_core.evaluation.policy import load_policy
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
-    ckpt = args.checkpoint
-    if args.run_id:
-        ckpt = download_checkpoint(args.run_id, tmp, args.artifact_path, args.tracking_uri)
-    policy = load_policy(ckpt, device=args.device, joint_dim=JOINT_DIM,
-                         joint_feedback=args.joint_feedback, joint_input=args.joint_input)
+    ckpts = list(args.checkpoint or ())
+    if args.run_id:  # each run's checkpoint in a folder of its own: they share a file name
+        ckpts = []
+        for i, run_id in enumerate(args.run_id):
+            (tmp / f"member{i}").mkdir()
+            ckpts.append(download_checkpoint(run_id, tmp / f"member{i}", args.artifact_path,
+                                             args.tracking_uri))
+    members = [load_policy(c, device=args.device, joint_dim=JOINT_DIM,
+                           joint_feedback=args.joint_feedback, joint_input=args.joint_input)
+               for c in ckpts]
+    if len(members) == 1:
+        return members[0], members[0].image_size
+    try:
+        policy = EnsemblePolicy(members, reduce=args.ensemble_reduce)
+    except ValueError as exc:
+        raise EvalInputError(f"ensemble of {len(members)} checkpoints: {exc}") from None
     return policy, policy.image_size
 
 
@@ -276,6 +325,13 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
         raise EvalInputError(f"unknown motion(s) {unknown}; valid motions: {', '.join(MOTIONS)}")
     if args.trials < 1 or args.batch_size < 1 or args.videos < 0:
         raise EvalInputError("--trials and --batch-size must be >= 1, --videos >= 0")
+    sources = args.run_id or args.checkpoint or ()
+    if len(set(map(str, sources))) < len(sources):
+        raise EvalInputError("an ensemble's members must differ: a run or checkpoint is given "
+                             "twice")
+    if len(sources) > 1 and args.joint_feedback != 1.0:
+        raise EvalInputError("--joint-feedback with an ensemble: each member would filter with "
+                             "its own command, not the one sent; leave it at 1")
     if args.lever and not args.track:
         raise EvalInputError("--lever tags a tracked run: give --track EXPERIMENT too")
     if args.track and args.layouts:
@@ -320,10 +376,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.track:  # the store must take the result: checked before any trial runs
         from dava_core.experiments import tracking as tr
         try:
-            tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
+            client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
         except tr.TrackingError as exc:
             print(f"dava-eval: error: --track {args.track}: {exc}", file=sys.stderr)
             return 2
+        if args.run_id and len(args.run_id) > 1:  # members that cannot share a row: refused now
+            try:
+                _source_tags(client, args.run_id)
+            except EvalInputError as exc:
+                print(f"dava-eval: error: {exc}", file=sys.stderr)
+                return 2
     try:
         result = evaluate_from_args(args)
     except (CheckpointError, LayoutError, EvalInputError) as exc:

@@ -146,6 +146,7 @@ def load_runs(client: MlflowClient, experiment: str) -> pd.DataFrame:
                 # runs from before the tag existed were evaluated on the test layouts
                 "layout_set": t.get(tr.TAG_LAYOUT_SET, "test"),
                 "lever": t.get(tr.TAG_LEVER, ""),
+                "ensemble_seeds": t.get(tr.TAG_ENSEMBLE_SEEDS, ""),
                 # the fit depends on it (the order of the convolutions' sums): docs/models.md
                 "torch_threads": run.data.params.get("torch_threads", ""),
                 **run.data.metrics,
@@ -682,7 +683,7 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
                 has, ks, ns = has.iloc[:1], ks[:1], ns[:1]
             pooled[(str(lever), str(model), motion)] = (
                 sum(ks), sum(ns), [f"{k}/{n}" for k, n in zip(ks, ns, strict=True)],
-                [str(int(x)) for x in has["seed"]], list(has["run_id"]),
+                [_seed_label(r) for _, r in has.iterrows()], list(has["run_id"]),
                 sorted({str(c) for c in has["commit"] if str(c)}), _failures(has, motion))
     rows = []
     for (lever, model, motion), (k, n, per_seed, seeds, ids, commits, fails) in sorted(
@@ -701,6 +702,12 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
                        vs_baseline=_verdict(pa, pb, baseline))
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _seed_label(run: pd.Series) -> str:
+    """A run's seed in the lever table; an ensemble's members in braces: ``{0,1,2}``."""
+    members = str(run.get("ensemble_seeds", "") or "")
+    return f"{{{members}}}" if members else str(int(run["seed"]))
 
 
 def _failures(runs: pd.DataFrame, motion: str) -> str:

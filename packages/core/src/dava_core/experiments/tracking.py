@@ -81,6 +81,7 @@ TAG_SOURCE_TYPE = "mlflow.source.type"
 TAG_GIT_DIRTY = "dava.git_dirty"
 TAG_ERROR = "dava.error"
 TAG_LAYOUT_SET = "dava.layout_set"  # test | selection (dava_core.evaluation.layout_sets)
+TAG_ENSEMBLE_SEEDS = "dava.ensemble_seeds"  # an ensemble evaluation's member seeds ("0,1,2")
 TAG_LEVER = "dava.lever"  # the lever a run measures (tracking.lever)
 TAG_RUN_NAME = "mlflow.runName"
 

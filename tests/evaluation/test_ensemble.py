@@ -1,0 +1,136 @@
+"""Several checkpoints run as one policy (``EnsemblePolicy``, ``dava-eval --run-id A B ...``)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from dava_core.evaluation.ensemble import EnsemblePolicy
+from dava_core.evaluation.policy import ModelPolicy, load_module, load_policy
+from dava_core.experiments.evaluate_cli import main
+
+J = 8
+
+
+def _perturbed(ckpt: Path, seed: int) -> ModelPolicy:
+    """The checkpoint's model with its weights moved by seeded noise: another member."""
+    module = load_module(ckpt)
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in module.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=gen))
+    return ModelPolicy(module)
+
+
+def _inputs(steps: int, batch: int = 2) -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(0)
+    return [(rng.integers(0, 256, (batch, 32, 32, 3), dtype=np.uint8),
+             rng.uniform(-0.5, 0.5, (batch, J)).astype(np.float32)) for _ in range(steps)]
+
+
+@pytest.mark.parametrize("reduce", ["mean", "median"])
+def test_ensemble_command_is_the_members_reduced_joint_by_joint(tiny_checkpoint,
+                                                                reduce: str) -> None:
+    """Each member keeps its own recurrent state: the ensemble's command at every step is the
+    mean (median) of what each member, run alone on the same inputs, commands."""
+    seeds = (1, 2, 3)
+    alone = [_perturbed(tiny_checkpoint, s) for s in seeds]
+    ensemble = EnsemblePolicy([_perturbed(tiny_checkpoint, s) for s in seeds], reduce=reduce)
+    for p in (*alone, ensemble):
+        p.reset(2)
+    spread = 0.0
+    for image, joint in _inputs(4):
+        each = np.stack([p.step(image, joint)[0] for p in alone]).astype(np.float64)
+        got, info = ensemble.step(image, joint)
+        want = each.mean(0) if reduce == "mean" else np.median(each, 0)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+        assert got.dtype == np.float32 and got.shape == (2, J)
+        assert "coords" in info and info["coords"].shape[:1] == (2,)
+        spread = max(spread, float(np.ptp(each, 0).max()))
+    assert spread > 1e-3  # the members differ, so the reduction is what was tested
+
+
+def test_ensemble_refuses_what_it_cannot_combine(tiny_checkpoint) -> None:
+    one = load_policy(tiny_checkpoint)
+    with pytest.raises(ValueError, match="at least 2 members"):
+        EnsemblePolicy([one])
+    with pytest.raises(ValueError, match="valid: mean, median"):
+        EnsemblePolicy([one, load_policy(tiny_checkpoint)], reduce="max")
+    with pytest.raises(ValueError, match="joint_feedback < 1"):
+        EnsemblePolicy([one, load_policy(tiny_checkpoint, joint_feedback=0.5)])
+
+
+def test_dava_eval_ensemble_of_identical_members_equals_the_model(tiny_checkpoint,
+                                                                  tmp_path: Path) -> None:
+    """Through the simulator: an ensemble of one model's weights twice (two files) commands
+    what the model alone does, trial for trial."""
+    twin = tmp_path / "twin.ckpt"
+    shutil.copy(tiny_checkpoint, twin)
+    common = ["--motions", "picking", "--trials", "2", "--horizon", "8", "--videos", "0",
+              "--quiet", "--threads", "1"]
+    assert main(["--checkpoint", str(tiny_checkpoint), *common, "--out",
+                 str(tmp_path / "one")]) == 0
+    assert main(["--checkpoint", str(tiny_checkpoint), str(twin), *common, "--out",
+                 str(tmp_path / "two"), "--ensemble-reduce", "median"]) == 0
+    one, two = (pd.read_csv(tmp_path / d / "trials.csv") for d in ("one", "two"))
+    cols = [c for c in one.columns if c not in ("wall_s", "video")]
+    pd.testing.assert_frame_equal(one[cols], two[cols])
+
+
+def test_dava_eval_ensemble_bad_input_is_refused_before_any_trial(tiny_checkpoint,
+                                                                 tmp_path: Path,
+                                                                 capsys) -> None:
+    common = ["--motions", "picking", "--trials", "1", "--horizon", "2", "--videos", "0",
+              "--quiet"]
+    out = tmp_path / "eval"
+    assert main(["--checkpoint", str(tiny_checkpoint), str(tiny_checkpoint), *common,
+                 "--out", str(out)]) == 2
+    assert "given twice" in capsys.readouterr().err
+    twin = tmp_path / "twin.ckpt"
+    shutil.copy(tiny_checkpoint, twin)
+    assert main(["--checkpoint", str(tiny_checkpoint), str(twin), *common, "--out", str(out),
+                 "--joint-feedback", "0.5"]) == 2
+    assert "--joint-feedback with an ensemble" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkpoint,
+                                                                    tmp_path: Path,
+                                                                    capsys) -> None:
+    """--track of an ensemble: the members' model, the smallest member seed as its seed, the
+    members' seeds and runs as tags, the reduction; runs of two models are refused first."""
+    from dava_core.experiments import tracking as tr
+    from dava_core.experiments.report import lever_frame, load_runs
+
+    data = tmp_path / "d.h5"
+    shutil.copy(Path(tiny_checkpoint).parents[2] / "demo.h5", data)
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = tr.connect(uri)
+    exp = client.create_experiment("src", artifact_location=(tmp_path / "art").as_uri())
+    runs = []
+    for seed, model in ((4, "active_layered"), (2, "active_layered"), (5, "vanilla_fcn")):
+        run = client.create_run(exp, tags={tr.TAG_MODEL: model, tr.TAG_SEED: str(seed)})
+        client.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
+        runs.append(run.info.run_id)
+    common = ["--layout-set", "selection", "--data", str(data), "--motions", "picking",
+              "--trials", "1", "--horizon", "2", "--videos", "0", "--quiet",
+              "--tracking-uri", uri, "--track", "lev", "--lever", "ensemble_2"]
+    out = tmp_path / "mixed"
+    assert main(["--run-id", runs[0], runs[2], *common, "--out", str(out)]) == 2
+    assert "differ in dava.model" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["--run-id", runs[0], runs[1], *common, "--out", str(tmp_path / "ok"),
+                 "--ensemble-reduce", "median"]) == 0
+    (run,) = client.search_runs([client.get_experiment_by_name("lev").experiment_id])
+    tags = run.data.tags
+    assert (tags[tr.TAG_MODEL], tags[tr.TAG_SEED]) == ("active_layered", "2")
+    assert tags[tr.TAG_ENSEMBLE_SEEDS] == "2,4"
+    assert tags["dava.source_run"] == f"{runs[0]} {runs[1]}"
+    assert tags["dava.ensemble_reduce"] == "median"
+    frame = lever_frame(load_runs(client, "lev"))
+    assert frame[["lever", "model", "seeds"]].values.tolist() == [["ensemble_2",
+                                                                    "active_layered", "{2,4}"]]
