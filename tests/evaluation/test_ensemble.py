@@ -104,7 +104,7 @@ def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkp
     """--track of an ensemble: the members' model, the smallest member seed as its seed, the
     members' seeds and runs as tags, the reduction; runs of two models are refused first."""
     from dava_core.experiments import tracking as tr
-    from dava_core.experiments.report import lever_frame, load_runs
+    from dava_core.experiments.report import lever_frame, lever_training_frame, load_runs
 
     data = tmp_path / "d.h5"
     shutil.copy(Path(tiny_checkpoint).parents[2] / "demo.h5", data)
@@ -131,6 +131,8 @@ def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkp
     assert tags[tr.TAG_ENSEMBLE_SEEDS] == "2,4"
     assert tags["dava.source_run"] == f"{runs[0]} {runs[1]}"
     assert tags["dava.ensemble_reduce"] == "median"
-    frame = lever_frame(load_runs(client, "lev"))
+    runs_frame = load_runs(client, "lev")
+    frame = lever_frame(runs_frame)
+    assert lever_training_frame(runs_frame, frame)["seeds"].tolist() == ["{2,4}"]
     assert frame[["lever", "model", "seeds"]].values.tolist() == [["ensemble_2",
                                                                     "active_layered", "{2,4}"]]

@@ -739,14 +739,18 @@ def loss_jump(history: Sequence[tuple[int, int, float]]) -> float:
     return jump
 
 
+def lever_run_ids(frame: pd.DataFrame) -> list[str]:
+    """The run ids a lever table (:func:`lever_frame`) counts, sorted."""
+    return sorted({i for cell in frame["run_ids"] for i in str(cell).split()})
+
+
 def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame,
                          jumps: dict[str, float] | None = None) -> pd.DataFrame:
     """Per (lever, model) of the lever table: each seed's last validation joint loss, fit
     minutes, torch threads and, given ``jumps`` (run id -> :func:`loss_jump`), the largest
     training-loss jump (``-`` for a run that did not train: a reference, or a re-evaluation;
     threads ``-`` where the run does not record them)."""
-    ids = {i for cell in frame["run_ids"] for i in str(cell).split()}
-    used = runs[runs["run_id"].isin(ids)].sort_values("seed")
+    used = runs[runs["run_id"].isin(lever_run_ids(frame))].sort_values("seed")
     rows = []
     for (lever, model), sub in used.groupby(["lever", "model"], sort=True):
         # an experiment of re-evaluations only has no such column at all: one '-' per seed
@@ -754,7 +758,7 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame,
         loss = sub[tr.VAL_LOSS_JOINT] if tr.VAL_LOSS_JOINT in sub else none
         fit = sub["time/fit_s"] if "time/fit_s" in sub else none
         rows.append(dict(lever=lever, model=model, seeds=" ".join(
-            str(int(s)) for s in sub["seed"].dropna()),
+            _seed_label(r) for _, r in sub.iterrows() if pd.notna(r["seed"])),
             val_loss_joint=" ".join("-" if pd.isna(v) else f"{v:.2e}" for v in loss),
             fit_min=" ".join("-" if pd.isna(v) else f"{v / 60:.0f}" for v in fit),
             threads=" ".join(str(v) or "-" for v in sub["torch_threads"]),
@@ -792,10 +796,9 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
             else EMPTY for r in frame.itertuples()],
         "failures (pooled)": frame["failures"].replace("", EMPTY),
     }).set_index("lever")
-    used_ids = sorted({i for cell in frame["run_ids"] for i in str(cell).split()})
     jumps = {rid: loss_jump([(m.timestamp, m.step, m.value)
                              for m in client.get_metric_history(rid, "train/loss")])
-             for rid in used_ids}
+             for rid in lever_run_ids(frame)}
     training = lever_training_frame(runs, frame, jumps)
     training["model"] = training["model"].map(lambda m: labels.get(m, m))
     training = training.rename(columns={
