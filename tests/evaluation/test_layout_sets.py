@@ -129,6 +129,9 @@ def test_dava_eval_tracks_an_eval_time_lever(tmp_path: Path) -> None:
     assert run.data.tags[tr.TAG_LAYOUT_SET] == "selection"
     assert run.data.tags[tr.TAG_MODEL] == "mean_plan"
     assert run.data.metrics["success/picking/trials"] == 2
+    # the trials are kept with the run, as a training run keeps its own (lever tables read them)
+    assert {a.path for a in client.list_artifacts(run.info.run_id, "eval")} == {
+        "eval/trials.csv", "eval/metrics.json"}
     frame = report.lever_frame(report.load_runs(client, "lev"))
     assert frame[["lever", "model", "motion", "trials"]].values.tolist() == [
         ["baseline", "mean_plan", "picking", 2]]

@@ -258,6 +258,8 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
     md = (out / "lev-levers" / "levers.md").read_text()
     assert "| chunking | Active+Layered | picking | 0 1 | 25/30 27/30 | 52/60 | above" in md
     assert row["run_ids"] in md and len(row["run_ids"].split()) == 2  # the runs it names
+    # runs without trials.csv: where the successes fall is not computed, and it says so
+    assert "Not computed: the blind reference's run has no trials.csv." in md
     # the training of each lever, per seed: last validation joint loss, fit minutes
     # and the threads each seed's fit ran on (another thread count is another fit)
     # and the largest rise of the training loss above its best so far (- : none logged)
@@ -301,3 +303,65 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
     assert report.main(["--experiment", "lev", "--out", str(out), "--tracking-uri",
                         tracking_uri, "--baseline-runs", ids[("baseline", 0)]]) == 2
     assert "give --levers too" in capsys.readouterr().err
+
+
+def _trials(successes: dict[str, list[bool]], shift: float = 0.0) -> pd.DataFrame:
+    """A trials.csv frame: trial i of a motion stands at layout x = i (+ shift: other layouts)."""
+    return pd.DataFrame([dict(motion=m, trial=i, success=ok,
+                              layout=f'{{"object": [{i + shift}, 0.0]}}')
+                         for m, oks in successes.items() for i, ok in enumerate(oks)])
+
+
+def test_successes_split_by_the_blind_references_layouts() -> None:
+    from dava_core.analysis.blind_overlap import TrialMismatchError, split_by_reference
+
+    blind = _trials({"picking": [True] * 4 + [False] * 6})
+    # one seed succeeds exactly where the blind does; the other only where it fails
+    replay, seeing = _trials({"picking": [True] * 4 + [False] * 6}), _trials(
+        {"picking": [False] * 4 + [True] * 6})
+    same = split_by_reference(blind, [replay], "picking")
+    assert (same["on_solved"], same["solved"], same["on_failed"], same["failed"]) == (4, 4, 0, 6)
+    assert same["p_more_on_failed"] == pytest.approx(1.0)
+    both = split_by_reference(blind, [replay, seeing], "picking")
+    assert (both["on_solved"], both["solved"], both["on_failed"], both["failed"]) == (4, 8, 6, 12)
+    assert split_by_reference(blind, [seeing], "picking")["p_more_on_failed"] < 0.01
+    with pytest.raises(TrialMismatchError, match="not the reference's layouts"):
+        split_by_reference(blind, [_trials({"picking": [True] * 10}, shift=0.5)], "picking")
+    with pytest.raises(TrialMismatchError, match="no trials"):
+        split_by_reference(blind, [replay], "dragging")
+
+
+def test_lever_table_says_where_successes_fall_against_the_blind(tracking_uri: str,
+                                                                 tmp_path: Path) -> None:
+    """From runs that logged eval/trials.csv: per lever and model, the successes on the
+    layouts the blind solves and on those it fails, pooled over seeds."""
+    client = tr.connect(tracking_uri)
+    oks = {"mean_plan": [True] * 3 + [False] * 7,
+           ("baseline", 0): [True] * 3 + [False] * 7, ("baseline", 1): [True, False] * 5,
+           ("seeing", 0): [False] * 3 + [True] * 7}
+    for key, ok in oks.items():
+        lever, seed = ("baseline", 0) if key == "mean_plan" else key
+        model = "mean_plan" if key == "mean_plan" else "active_layered"
+        cell = cells.open_cell(client, "ov", model=model, seed=seed, cfg={"k": str(key)},
+                               extra_tags={tr.TAG_LAYOUT_SET: "selection", tr.TAG_LEVER: lever})
+        trials = _trials({m: ok for m in tr.MOTIONS})
+        path = tmp_path / f"{cell.run_id}" / "trials.csv"
+        path.parent.mkdir()
+        trials.to_csv(path, index=False)
+        client.log_artifact(cell.run_id, str(path), "eval")
+        tr.log_metrics(client, cell.run_id, tr.success_metrics(
+            {m: (sum(ok), len(ok)) for m in tr.MOTIONS}))
+        cells.finish_run(client, cell.run_id)
+    out = tmp_path / "reports"
+    assert report.main(["--experiment", "ov", "--levers", "--out", str(out),
+                        "--tracking-uri", tracking_uri]) == 0
+    ov = pd.read_csv(out / "ov-levers" / "blind_overlap.csv")
+    pick = ov[ov.motion == "picking"].set_index("lever")
+    assert pick.loc["baseline", ["on_solved", "solved", "on_failed", "failed"]].tolist() == \
+        [3 + 2, 6, 0 + 3, 14]
+    assert pick.loc["seeing", ["on_solved", "solved", "on_failed", "failed"]].tolist() == \
+        [0, 3, 7, 7]
+    assert set(ov["model"]) == {"active_layered"}  # the blind is the reference, not a row
+    md = (out / "ov-levers" / "levers.md").read_text()
+    assert "## Where they succeed, against the blind" in md
+    assert "| seeing | Active+Layered | picking | 0/3 | 7/7 |" in md

@@ -214,6 +214,8 @@ def track_result(args: argparse.Namespace, result: EvalResult) -> str:
     client.log_param(run.info.run_id, "eval.joint_feedback", str(args.joint_feedback))
     client.log_param(run.info.run_id, "eval.joint_input", str(args.joint_input))
     tr.log_metrics(client, run.info.run_id, {**result.metrics(), **result.failure_metrics()})
+    for name in ("trials.csv", "metrics.json"):  # as a training run keeps them (lever tables)
+        client.log_artifact(run.info.run_id, str(args.out / name), "eval")
     client.set_terminated(run.info.run_id, status="FINISHED")
     return str(run.info.run_id)
 

@@ -739,6 +739,80 @@ def loss_jump(history: Sequence[tuple[int, int, float]]) -> float:
     return jump
 
 
+TRIALS_ARTIFACT = "eval/trials.csv"
+
+
+def run_trials(client: MlflowClient, run_id: str, cache: dict[str, pd.DataFrame | None]
+               ) -> pd.DataFrame | None:
+    """The ``eval/trials.csv`` a run logged (None when it has none), read once per run."""
+    import tempfile
+
+    if run_id not in cache:
+        with tempfile.TemporaryDirectory(prefix="dava-trials-") as tmp:
+            try:
+                local = tr.download_artifact(client, run_id, TRIALS_ARTIFACT, tmp)
+                cache[run_id] = pd.read_csv(local)
+            except Exception:  # noqa: BLE001 - no such artifact (an older tracked evaluation)
+                cache[run_id] = None
+    return cache[run_id]
+
+
+def blind_overlap_table(client: MlflowClient, frame: pd.DataFrame, baseline: str = "baseline"
+                        ) -> tuple[pd.DataFrame, str]:
+    """Per (lever, model, motion) of the lever table: successes on the layouts the blind
+    reference of the ``baseline`` lever solves and on those it fails
+    (:mod:`dava_core.analysis.blind_overlap`), and a note on what was left out."""
+    from dava_core.analysis.blind_overlap import overlap_frame
+
+    cache: dict[str, pd.DataFrame | None] = {}
+    ref = frame[(frame["lever"] == baseline) & (frame["model"] == "mean_plan")]
+    if ref.empty:
+        return pd.DataFrame(), f"no blind reference (`mean_plan`) in the `{baseline}` lever"
+    reference = run_trials(client, str(ref["run_ids"].iloc[0]).split()[0], cache)
+    if reference is None:
+        return pd.DataFrame(), "the blind reference's run has no trials.csv"
+    groups: dict[tuple[str, str], list[pd.DataFrame]] = {}
+    missing: list[str] = []
+    for (lever, model), sub in frame.groupby(["lever", "model"]):
+        if model in REFERENCES:
+            continue
+        ids = sorted({i for cell in sub["run_ids"] for i in str(cell).split()})
+        trials = [(i, run_trials(client, i, cache)) for i in ids]
+        missing += [f"{lever} {i[:8]}" for i, t in trials if t is None]
+        groups[(str(lever), str(model))] = [t for _, t in trials if t is not None]
+    groups = {k: v for k, v in groups.items() if v}
+    motions = [m for m, _ in ROWS]
+    note = f"runs without trials.csv left out: {', '.join(missing)}" if missing else ""
+    return overlap_frame(reference, groups, motions), note
+
+
+def _overlap_md(overlap: pd.DataFrame, note: str, labels: dict[str, str]) -> list[str]:
+    """The lever table's section on where the successes fall, against the blind."""
+    head = ["## Where they succeed, against the blind", "",
+            "Successes pooled over seeds on the layouts the blind reference solves and on "
+            "those it fails (the same seeded layouts in every run; "
+            "`dava_core.analysis.blind_overlap`). A model that only replays a plan succeeds "
+            "where the blind does; success where the blind fails is what seeing adds. p: "
+            "one-sided Fisher, success more often where the blind fails than where it "
+            "succeeds.", ""]
+    if overlap.empty:
+        return [*head, f"Not computed: {note}.", ""]
+    table = pd.DataFrame({
+        "lever": overlap["lever"], "model": overlap["model"].map(lambda m: labels.get(m, m)),
+        "motion": overlap["motion"],
+        "where the blind succeeds": [f"{k}/{n}" for k, n in zip(overlap["on_solved"],
+                                                              overlap["solved"], strict=True)],
+        "where the blind fails": [f"{k}/{n}" for k, n in zip(overlap["on_failed"],
+                                                           overlap["failed"], strict=True)],
+        "p (more where it fails)": [_p_text(p) for p in overlap["p_more_on_failed"]],
+    }).set_index("lever")
+    return [*head, _md_table(table), "", *([f"{note}.", ""] if note else [])]
+
+
+def _p_text(p: float) -> str:
+    return EMPTY if pd.isna(p) else (f"{p:.2g}" if p < 0.01 else f"{p:.2f}")
+
+
 def lever_run_ids(frame: pd.DataFrame) -> list[str]:
     """The run ids a lever table (:func:`lever_frame`) counts, sorted."""
     return sorted({i for cell in frame["run_ids"] for i in str(cell).split()})
@@ -807,6 +881,9 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
         "loss_jump": "largest train-loss jump, per seed"})
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     commits = sorted({c for cs in frame["commits"] for c in str(cs).split()})  # runs used
+    overlap, overlap_note = blind_overlap_table(client, frame, baseline)
+    if not overlap.empty:
+        overlap.to_csv(folder / "blind_overlap.csv", index=False)
 
     md = [f"# Levers — experiment `{experiment}`, {layout_set} layouts", "",
           f"Generated {stamp} by `dava-report --levers` from the runs tagged `dava.lever` "
@@ -821,6 +898,7 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           "above the lowest before it (x1.0: never; x10 or more: a spike, an update that went "
           "too far).", "",
           _md_table(training.set_index("lever")), "",
+          *_overlap_md(overlap, overlap_note, labels),
           f"- Commit(s): {', '.join(commits) or '(none recorded)'}",
           "- Runs (per seed, in the seeds' order):",
           *[f"  - {r.lever}, {labels.get(r.model, r.model)}: {r.run_ids}"
