@@ -747,12 +747,14 @@ def run_trials(client: MlflowClient, run_id: str, cache: dict[str, pd.DataFrame 
     """The ``eval/trials.csv`` a run logged (None when it has none), read once per run."""
     import tempfile
 
+    from mlflow.exceptions import MlflowException
+
     if run_id not in cache:
         with tempfile.TemporaryDirectory(prefix="dava-trials-") as tmp:
             try:
                 local = tr.download_artifact(client, run_id, TRIALS_ARTIFACT, tmp)
                 cache[run_id] = pd.read_csv(local)
-            except Exception:  # noqa: BLE001 - no such artifact (an older tracked evaluation)
+            except (MlflowException, OSError):  # no such artifact (an older tracked eval)
                 cache[run_id] = None
     return cache[run_id]
 
