@@ -260,6 +260,7 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
     assert row["run_ids"] in md and len(row["run_ids"].split()) == 2  # the runs it names
     # runs without trials.csv: where the successes fall is not computed, and it says so
     assert "Not computed: the blind reference's run has no trials.csv." in md
+    assert not (out / "lev-levers" / "blind_overlap.csv").exists()
     # the training of each lever, per seed: last validation joint loss, fit minutes
     # and the threads each seed's fit ran on (another thread count is another fit)
     # and the largest rise of the training loss above its best so far (- : none logged)

@@ -886,6 +886,8 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
     overlap, overlap_note = blind_overlap_table(client, frame, baseline)
     if not overlap.empty:
         overlap.to_csv(folder / "blind_overlap.csv", index=False)
+    else:  # a table of an earlier store must not stand beside this one's
+        (folder / "blind_overlap.csv").unlink(missing_ok=True)
 
     md = [f"# Levers — experiment `{experiment}`, {layout_set} layouts", "",
           f"Generated {stamp} by `dava-report --levers` from the runs tagged `dava.lever` "
@@ -949,7 +951,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (ReportError, tr.TrackingError) as exc:
             print(f"dava-report: error: {exc}", file=sys.stderr)
             return 2
-        print(f"dava-report: wrote {path} and levers.csv")
+        extra = ", blind_overlap.csv" if (path.parent / "blind_overlap.csv").is_file() else ""
+        print(f"dava-report: wrote {path}, levers.csv{extra}")
         return 0
     try:
         client = tr.connect(args.tracking_uri)
