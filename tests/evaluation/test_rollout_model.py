@@ -57,10 +57,12 @@ def test_run_id_downloads_the_checkpoint(tiny_checkpoint, tmp_path, capsys) -> N
     assert "Downloading artifacts" not in capsys.readouterr().err  # no third-party progress bar
 
 
+@pytest.mark.parametrize("track", [[], ["--track", "lev"]])
 @pytest.mark.parametrize("run_id", ["0123456789abcdef0123456789abcdef"])
-def test_unknown_run_id_is_a_clear_error(tmp_path, capsys, run_id: str) -> None:
+def test_unknown_run_id_is_a_clear_error(tmp_path, capsys, run_id: str, track) -> None:
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    rc = main(["--run-id", run_id, "--tracking-uri", uri, "--out", str(tmp_path / "eval")])
+    rc = main(["--run-id", run_id, "--tracking-uri", uri, "--out", str(tmp_path / "eval"),
+               *track])
     assert rc == 2
     assert run_id in capsys.readouterr().err
     assert not (tmp_path / "eval").exists()

@@ -193,14 +193,16 @@ def _build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def track_result(args: argparse.Namespace, result: EvalResult) -> str:
-    """Record ``result`` as a FINISHED run of ``args.track`` (see ``--track``); its id."""
+def track_result(args: argparse.Namespace, result: EvalResult,
+                 source: tuple[str, str, dict[str, str]] | None = None) -> str:
+    """Record ``result`` as a FINISHED run of ``args.track`` (see ``--track``); its id.
+    ``source``: :func:`_source_tags` of ``args.run_id``, where the caller has it already."""
     from dava_core.experiments import tracking as tr
 
     client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
     model, seed, tags = ("expert", "0", {}) if args.expert else ("mean_plan", "0", {})
     if args.run_id:
-        model, seed, tags = _source_tags(client, args.run_id)
+        model, seed, tags = source or _source_tags(client, args.run_id)
         if len(args.run_id) > 1:
             tags["dava.ensemble_reduce"] = args.ensemble_reduce
     elif args.checkpoint is not None:
@@ -227,9 +229,16 @@ def _source_tags(client: Any, run_ids: Sequence[str]) -> tuple[str, str, dict[st
     seed as the ensemble's seed (ensembles of disjoint seeds get distinct ones) and every
     member's seed in ``dava.ensemble_seeds``. Members of different models, presets or datasets
     are refused: the lever table would put the result in a row it does not belong to."""
+    from mlflow.exceptions import MlflowException
+
     from dava_core.experiments import tracking as tr
 
-    members = [client.get_run(r).data.tags for r in run_ids]
+    members = []
+    for run_id in run_ids:
+        try:
+            members.append(client.get_run(run_id).data.tags)
+        except MlflowException as exc:
+            raise EvalInputError(f"--run-id {run_id}: {exc.message}") from exc
     keys = (tr.TAG_MODEL, tr.TAG_PRESET, tr.TAG_DATASET_CHECKSUM)
     for key in keys:
         values = sorted({m.get(key, "") for m in members})
@@ -382,12 +391,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         except tr.TrackingError as exc:
             print(f"dava-eval: error: --track {args.track}: {exc}", file=sys.stderr)
             return 2
-        if args.run_id and len(args.run_id) > 1:  # members that cannot share a row: refused now
-            try:
-                _source_tags(client, args.run_id)
-            except EvalInputError as exc:
-                print(f"dava-eval: error: {exc}", file=sys.stderr)
-                return 2
+    source = None
+    if args.track and args.run_id:  # runs that cannot share a row are refused before any trial
+        try:
+            source = _source_tags(client, args.run_id)
+        except EvalInputError as exc:
+            print(f"dava-eval: error: {exc}", file=sys.stderr)
+            return 2
     try:
         result = evaluate_from_args(args)
     except (CheckpointError, LayoutError, EvalInputError) as exc:
@@ -400,7 +410,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.track:
         from dava_core.experiments.tracking import TrackingError
         try:
-            run_id = track_result(args, result)
+            run_id = track_result(args, result, source)
         except TrackingError as exc:
             print(f"dava-eval: error: {exc} (the results above are in {args.out})",
                   file=sys.stderr)

@@ -25,11 +25,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from dava_core.experiments import tracking as tr
+from dava_core.experiments.report import PROBE_METRIC as OBJECT_R2
 
 TRAIN_LOSS = "train/loss"
+# success_curve.success_curve_metric(motion, "count"); not imported: that module loads torch and
+# Lightning (8 s), which a status command does not need
 CURVE = "val_success/{motion}/count"
-CURVE_MOTIONS = ("picking", "dragging", "consecutive")
-OBJECT_R2 = "attention/object_r2"
+CURVE_MOTIONS = tr.MOTIONS
 RATE_WINDOW = 10  # epochs over which seconds per epoch are measured
 STALE_FIRST_EPOCH_S = 1800.0
 

@@ -778,8 +778,7 @@ def blind_overlap_table(client: MlflowClient, frame: pd.DataFrame, baseline: str
     for (lever, model), sub in frame.groupby(["lever", "model"]):
         if model in REFERENCES:
             continue
-        ids = sorted({i for cell in sub["run_ids"] for i in str(cell).split()})
-        trials = [(i, run_trials(client, i, cache)) for i in ids]
+        trials = [(i, run_trials(client, i, cache)) for i in lever_run_ids(sub)]
         missing += [f"{lever} {i[:8]}" for i, t in trials if t is None]
         groups[(str(lever), str(model))] = [t for _, t in trials if t is not None]
     groups = {k: v for k, v in groups.items() if v}
