@@ -40,9 +40,10 @@ from dava_sim.dataset import Episode
 from dava_core.analysis.grasp_precision import precision_metrics
 from dava_core.analysis.motion_choice import ONSET_METRIC, onset_r2
 from dava_core.analysis.teacher_forcing import teacher_forced
+from dava_core.data.datamodule import UV_TARGETS
 from dava_core.training.restart import RestartCheck
 
-TARGETS = ("gripper_tip", "object", "tool_blade", "tool_handle")
+TARGETS = UV_TARGETS  # the parts the simulator projects into every frame
 
 
 class NoAttentionError(ValueError):

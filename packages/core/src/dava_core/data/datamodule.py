@@ -11,6 +11,11 @@ A batch is a dict (B episodes, T = longest episode in the batch, J joints, H x W
     mask      bool    (B, T)           True on real steps, False on padding
     neutral   bool    (B, T)           True where the phase is "neutral" (optional state loss)
     length    int64   (B,)             real length of each episode
+    target_uv float32 (B, T, K, 2)     where the scene's parts are in the frame shown at t
+                                       (``UV_TARGETS``; the dataset's ``privileged/<k>_uv``,
+                                       x = column, y = row, in [0, 1]); only for datasets that
+                                       hold them (every ``dava-collect`` file). Privileged:
+                                       read by the attention-target loss and the probes only
 
 Padding repeats the last real step (the values never reach a loss: every loss is masked).
 The dataset is small (36 episodes of 60-120 64x64 frames, ~40 MB as uint8) and is held in
@@ -37,6 +42,18 @@ from dava_core.data.config import AugmentConfig, DataConfig, check_motion_repeat
 from dava_core.data.normalize import Normalizer
 from dava_core.data.windows import WindowedLoader, check_tbptt
 
+# The scene parts the simulator projects into every frame (privileged/<name>_uv), in the
+# order of the batch's ``target_uv`` axis K.
+UV_TARGETS: tuple[str, ...] = ("gripper_tip", "object", "tool_blade", "tool_handle")
+
+
+def episode_uv(ep: Episode) -> np.ndarray | None:
+    """``(T, K, 2)`` image positions of :data:`UV_TARGETS` in ``ep``, None when the episode
+    lacks any of them (a dataset written without privileged projections)."""
+    if not all(f"{k}_uv" in ep.privileged for k in UV_TARGETS):
+        return None
+    return np.stack([ep.privileged[f"{k}_uv"] for k in UV_TARGETS], 1).astype(np.float32)
+
 NEUTRAL_PHASE = "neutral"
 
 
@@ -51,13 +68,17 @@ class EpisodeDataset(TorchDataset):
                 phase = torch.as_tensor(ep.phase.astype(np.int64))
                 neutral = (phase == neutral_index) if neutral_index is not None else \
                     torch.zeros_like(phase, dtype=torch.bool)
-                self.items.append({
+                item = {
                     "image": torch.as_tensor(ep.image),  # uint8 (T, H, W, 3)
                     "joint": normalizer.normalize_joint(torch.as_tensor(ep.joint)),
                     "target": normalizer.normalize_joint(torch.as_tensor(ep.action)),
                     "neutral": neutral,
                     "motion": torch.tensor(MOTIONS.index(ep.motion)),  # index in MOTIONS
-                })
+                }
+                uv = episode_uv(ep)
+                if uv is not None:
+                    item["target_uv"] = torch.as_tensor(uv)  # (T, K, 2)
+                self.items.append(item)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -93,6 +114,8 @@ class Collate:
                  "mask": mask, "neutral": neutral & mask, "length": lengths}
         if all("motion" in it for it in items):  # EpisodeDataset's items have it
             batch["motion"] = torch.stack([it["motion"] for it in items])
+        if all("target_uv" in it for it in items):
+            batch["target_uv"] = torch.stack([_pad_to(it["target_uv"], t) for it in items])
         if self.augment is not None:
             return augment_batch(batch, self.augment)
         return dict(batch, image=_to_unit(image))
@@ -123,8 +146,12 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     image = batch["image"]
     b = image.shape[0]
     shape = (b, 1, 1, 1, 1)
+    out = dict(batch)
     if cfg.image_hold > 0:
-        image = hold_images(image, batch["neutral"], batch["mask"], cfg, generator)
+        src = hold_source(batch["neutral"], batch["mask"], cfg, generator)
+        image = gather_steps(image, src)
+        if "target_uv" in batch:  # where the parts are in the frame each step now shows
+            out["target_uv"] = gather_steps(batch["target_uv"], src)
     # The jitter below works in place (one 32 MB buffer per batch instead of one per operation:
     # the allocations were most of the collate's time) on a tensor this function owns.
     image = _to_unit(image)
@@ -138,7 +165,7 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
         image.add_((torch.rand(shape, generator=generator) * 2 - 1) * cfg.brightness)
     if cfg.image_noise > 0:
         image.add_(torch.randn(image.shape, generator=generator).mul_(cfg.image_noise))
-    out = dict(batch, image=image.clamp_(0.0, 1.0))
+    out["image"] = image.clamp_(0.0, 1.0)
     joint_in = batch["joint"]
     if cfg.joint_dropout > 0:
         drop = torch.rand(b, generator=generator) < cfg.joint_dropout  # (B,)
@@ -155,7 +182,7 @@ def augment_batch(batch: dict[str, Tensor], cfg: AugmentConfig,
     return out
 
 
-TIME_KEYS = ("image", "joint", "joint_in", "target", "neutral")
+TIME_KEYS = ("image", "joint", "joint_in", "target", "neutral", "target_uv")
 
 
 def extend_at_rest(batch: dict[str, Tensor], steps: int, held: Tensor | None = None
@@ -168,10 +195,8 @@ def extend_at_rest(batch: dict[str, Tensor], steps: int, held: Tensor | None = N
     t = batch["mask"].shape[1] + steps
     src = torch.minimum(torch.arange(t)[None, :], (length - 1)[:, None])  # (B, T')
     out = dict(batch)
-    for key in TIME_KEYS:
-        x = batch[key]
-        index = src.reshape(*src.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
-        out[key] = torch.gather(x, 1, index)
+    for key in (k for k in TIME_KEYS if k in batch):
+        out[key] = gather_steps(batch[key], src)
     out["length"] = length + (steps if held is None else steps * held.to(length.dtype))
     out["mask"] = torch.arange(t)[None, :] < out["length"][:, None]
     out["neutral"] = out["neutral"] & out["mask"]
@@ -191,7 +216,20 @@ def hold_images(image: Tensor, neutral: Tensor, mask: Tensor, cfg: AugmentConfig
     its first frame repeated over its first 1..``image_hold_steps`` steps, and with
     ``image_hold_at="stages"`` each later start's neutral frame likewise over its own span
     (:class:`AugmentConfig`)."""
-    b, t = image.shape[:2]
+    return gather_steps(image, hold_source(neutral, mask, cfg, generator))
+
+
+def gather_steps(x: Tensor, src: Tensor) -> Tensor:
+    """``x`` (B, T, ...) with step t of row b taken from step ``src[b, t]``."""
+    index = src.reshape(*src.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
+    return torch.gather(x, 1, index)
+
+
+def hold_source(neutral: Tensor, mask: Tensor, cfg: AugmentConfig,
+                generator: torch.Generator | None = None) -> Tensor:
+    """``(B, T)`` int64: the frame each step shows under :func:`hold_images`' draw (the
+    identity where a sequence is not held)."""
+    b, t = mask.shape
     held = torch.rand(b, generator=generator) < cfg.image_hold  # (B,)
     span = torch.randint(1, cfg.image_hold_steps + 1, (b,), generator=generator)
     src = torch.arange(t).repeat(b, 1)  # (B, T): the frame each step shows
@@ -201,7 +239,7 @@ def hold_images(image: Tensor, neutral: Tensor, mask: Tensor, cfg: AugmentConfig
             for a in later_anchors(neutral[i], mask[i]):
                 j = int(torch.randint(1, cfg.image_hold_steps + 1, (1,), generator=generator))
                 src[i, a:a + j] = a
-    return torch.gather(image, 1, src[:, :, None, None, None].expand_as(image))
+    return src
 
 
 class LengthBucketSampler(Sampler[list[int]]):

@@ -22,6 +22,10 @@ class VisuomotorAttentionModule(SequenceLightningModule):
     def build_model(self, cfg: dict[str, Any]) -> nn.Module:
         self.model_cfg = ModelConfig.from_dict(cfg)
         self.loss_config = LossConfig.from_dict(self.loss_cfg)
+        if self.loss_config.alpha_target > 0 and \
+                len(self.loss_config.target_heads) > self.model_cfg.heads:
+            raise ValueError(f"target_heads {list(self.loss_config.target_heads)} name more "
+                             f"parts than the model's {self.model_cfg.heads} heads")
         return VisuomotorAttentionModel(self.model_cfg, self.joint_dim,
                                         frame=self.frame_centering())
 
@@ -32,7 +36,8 @@ class VisuomotorAttentionModule(SequenceLightningModule):
                         ) -> tuple[dict[str, Tensor], Any]:
         out, last = self.model.forward_from(batch["image"], batch["joint_in"], state)
         return bidirectional_loss(out, batch["target"], batch["mask"], self.loss_config,
-                                  neutral=batch.get("neutral")), last
+                                  neutral=batch.get("neutral"),
+                                  target_uv=batch.get("target_uv")), last
 
 
 def _variant_builder(variant: str) -> Any:

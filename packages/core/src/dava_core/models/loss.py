@@ -16,6 +16,16 @@ attention is pulled towards what the predictor can anticipate); ``stop_target_gr
 the A^{t+1} side. Every mean runs over valid pairs only (``mask[t+1]``), so padding changes
 neither the loss nor its gradients.
 
+Attention-target loss (beyond the paper; off unless ``alpha_target`` > 0): head i's
+coordinate pulled to where ``target_heads[i]`` is in the frame it sees, by the simulator's
+projection (the batch's ``target_uv``)::
+
+    L_target = MSE(A_coord^t[head i], uv^t[target_heads[i]])   over valid steps, heads i < K
+
+The paper's heads find the bottle unsupervised; some fits never do (a seed whose heads settle on
+static cells: ``attention/object_r2`` 0.0 whatever the precision). On a real robot the
+positions would be annotated on the demonstrations' frames; here they are privileged.
+
 Neutral-state loss (Section IV-B: "the internal states of all LSTMs were restricted to match
 the initial/neutral state"): mean squared LSTM state (h and c) at neutral steps, the initial
 state being zero.
@@ -28,6 +38,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from dava_core.data.datamodule import UV_TARGETS
 from dava_core.models.chunking import joint_loss
 from dava_core.models.masked import masked_mse, next_step_mask
 from dava_core.models.plain_config import PlainConfig, check_signs
@@ -44,21 +55,31 @@ class LossConfig(PlainConfig):
     alpha_joint: float = 0.9
     stop_target_grad: bool = False
     neutral_weight: float = 0.0  # off by default; the paper gives no weight
+    alpha_target: float = 0.0  # attention-target loss (module doc); off in every preset
+    target_heads: tuple[str, ...] = ("object",)  # head i -> this UV_TARGETS part
 
     def __post_init__(self) -> None:
         check_signs(self, non_negative=("alpha_feat", "alpha_coord", "alpha_joint",
-                                        "neutral_weight"))
+                                        "neutral_weight", "alpha_target"))
+        unknown = [t for t in self.target_heads if t not in UV_TARGETS]
+        if unknown:
+            raise ValueError(f"target_heads: unknown part(s) {unknown}; valid: "
+                             f"{', '.join(UV_TARGETS)}")
+        if self.alpha_target > 0 and not self.target_heads:
+            raise ValueError("alpha_target > 0 needs at least one target_heads entry")
 
 
 def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tensor,
-                       cfg: LossConfig, neutral: Tensor | None = None) -> dict[str, Tensor]:
+                       cfg: LossConfig, neutral: Tensor | None = None,
+                       target_uv: Tensor | None = None) -> dict[str, Tensor]:
     """Loss terms from a teacher-forced ``out`` (see :mod:`dava_core.models.model`).
 
     joint_target ``(B, T, J)`` normalised commands (batch ``target``: step t's prediction is
-    compared with step t's command); mask ``(B, T)``; neutral ``(B, T)``.
+    compared with step t's command); mask ``(B, T)``; neutral ``(B, T)``; target_uv
+    ``(B, T, K, 2)`` the batch's part positions in [0, 1] (needed when ``alpha_target`` > 0).
     Returns ``loss`` (weighted total) and the unweighted ``loss_feat``, ``loss_coord``,
-    ``loss_joint`` (, ``loss_chunk`` with an action chunk: :mod:`dava_core.models.chunking`)
-    and ``loss_neutral``.
+    ``loss_joint`` (, ``loss_chunk`` with an action chunk: :mod:`dava_core.models.chunking`),
+    ``loss_neutral`` (, ``loss_target`` with the attention-target loss on).
     """
     pair = next_step_mask(mask)
     feat_t, coord_t = out["feat"][:, 1:], out["coords"][:, 1:]
@@ -70,6 +91,10 @@ def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tenso
     total = cfg.alpha_feat * l_feat + cfg.alpha_coord * l_coord + cfg.alpha_joint * joint.pop(
         "train")
     losses = {"loss_feat": l_feat, "loss_coord": l_coord, **joint}
+    if cfg.alpha_target > 0:
+        l_target = attention_target_loss(out["coords"], target_uv, mask, cfg.target_heads)
+        losses["loss_target"] = l_target
+        total = total + cfg.alpha_target * l_target
     if neutral is not None:
         state = out["state"]
         l_neutral = masked_mse(state, torch.zeros_like(state), neutral & mask)
@@ -78,3 +103,20 @@ def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tenso
             total = total + cfg.neutral_weight * l_neutral
     losses["loss"] = total
     return losses
+
+
+def attention_target_loss(coords: Tensor, target_uv: Tensor | None, mask: Tensor,
+                          target_heads: tuple[str, ...]) -> Tensor:
+    """Mean squared image distance between head i's coordinate ``coords[:, :, i]`` (B, T, N, 2)
+    and part ``target_heads[i]`` of ``target_uv`` (B, T, K, 2, :data:`UV_TARGETS` order), over
+    valid steps and the supervised heads."""
+    if target_uv is None:
+        raise KeyError("loss.alpha_target > 0 needs the batch's 'target_uv' (the dataset's "
+                       "privileged/<part>_uv projections); re-collect the dataset with "
+                       "`dava-collect`")
+    k = len(target_heads)
+    if coords.shape[2] < k:
+        raise ValueError(f"target_heads names {k} parts for a model with {coords.shape[2]} "
+                         "heads")
+    index = torch.tensor([UV_TARGETS.index(t) for t in target_heads], device=target_uv.device)
+    return masked_mse(coords[:, :, :k].float(), target_uv.index_select(2, index), mask)

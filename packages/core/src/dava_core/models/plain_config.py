@@ -31,7 +31,8 @@ class PlainConfig:
         hints = typing.get_type_hints(cls)
         for key, value in d.items():
             if typing.get_origin(hints[key]) is tuple and value is not None:
-                d[key] = tuple(int(v) for v in value)
+                kind = typing.get_args(hints[key])[0]  # tuple[int, ...], tuple[str, ...]
+                d[key] = tuple(kind(v) for v in value)
         return cls(**d)
 
     def to_dict(self) -> dict[str, Any]:
