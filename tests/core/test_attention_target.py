@@ -138,4 +138,22 @@ def test_a_model_trained_on_it_puts_its_head_on_the_part() -> None:
         opt.zero_grad()
         losses["loss"].backward()
         opt.step()
-    assert float(module.compute_losses(batch)["loss_target"]) < 0.25 * first
+    with torch.no_grad():
+        assert float(module.compute_losses(batch)["loss_target"]) < 0.25 * first
+
+
+def test_fcn_attention_takes_it_on_its_keypoints() -> None:
+    """FCN Attention (the other model with coordinates) gets the same term, on its keypoints."""
+    batch = Collate()(items((8, 8)))
+    off = build_module("fcn_attention", joint_dim=8, image_size=[16, 16])
+    on = build_module("fcn_attention", joint_dim=8, image_size=[16, 16],
+                      loss={"alpha_target": 2.0, "target_heads": ["object"]})
+    on.load_state_dict(off.state_dict())
+    lo, ln = off.compute_losses(batch), on.compute_losses(batch)
+    assert "loss_target" not in lo
+    coords = on(batch["image"], batch["joint_in"])["coords"]
+    want = attention_target_loss(coords, batch["target_uv"], batch["mask"], ("object",))
+    assert torch.allclose(ln["loss_target"], want)
+    assert torch.allclose(ln["loss"], lo["loss"] + 2.0 * want)
+    with pytest.raises(ValueError, match="target_heads.*'bottle'"):
+        build_module("fcn_attention", joint_dim=8, loss={"target_heads": ["bottle"]})

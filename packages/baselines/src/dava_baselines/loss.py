@@ -8,6 +8,8 @@ From a teacher-forced ``out`` (dicts of ``(B, T, ...)``, the predictions made at
     L_coord = MSE(coord_pred^t, coords^{t+1})       FCN Attention: keypoints the (shared)
                                                     spatial softmax finds on the next image
     L = alpha_joint L_joint + alpha_image L_image (+ alpha_coord L_coord)
+        (+ alpha_target L_target: FCN Attention's keypoints pulled to the scene's parts,
+         dava_core.models.loss.attention_target_loss; off by default)
 
 As in eipl's SARNN, gradients flow through both sides of L_coord (``stop_target_grad`` detaches
 the target side). Padded steps change neither the loss nor its gradients.
@@ -18,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from dava_core.models.chunking import joint_loss
+from dava_core.models.loss import attention_target_loss, check_attention_target
 from dava_core.models.masked import masked_mse, next_step_mask
 from dava_core.models.plain_config import PlainConfig, check_signs
 from torch import Tensor
@@ -43,9 +46,12 @@ class AttentionLossConfig(PlainConfig):
     alpha_image: float = 0.1
     alpha_coord: float = 0.1
     stop_target_grad: bool = False
+    alpha_target: float = 0.0  # the attention-target loss (dava_core.models.loss), on keypoints
+    target_heads: tuple[str, ...] = ("object",)
 
     def __post_init__(self) -> None:
         check_signs(self, non_negative=("alpha_joint", "alpha_image", "alpha_coord"))
+        check_attention_target(self)
 
 
 def next_step_losses(out: dict[str, Tensor], batch: dict[str, Tensor],
@@ -68,5 +74,10 @@ def next_step_losses(out: dict[str, Tensor], batch: dict[str, Tensor],
         l_coord = masked_mse(out["coord_pred"][:, :-1], target, pair)
         losses["loss_coord"] = l_coord
         total = total + cfg.alpha_coord * l_coord
+        if cfg.alpha_target > 0:
+            l_target = attention_target_loss(out["coords"], batch.get("target_uv"),
+                                             batch["mask"], cfg.target_heads)
+            losses["loss_target"] = l_target
+            total = total + cfg.alpha_target * l_target
     losses["loss"] = total
     return losses

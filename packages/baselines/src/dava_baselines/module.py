@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 from dava_core.models.lightning_module import SequenceLightningModule
+from dava_core.models.loss import check_target_heads
 from dava_core.models.plain_config import PlainConfig
 from torch import Tensor, nn
 
@@ -68,4 +69,6 @@ class FCNAttentionModule(_BaselineModule):
     def build_model(self, cfg: dict[str, Any]) -> nn.Module:
         self.model_cfg = FCNAttentionConfig.from_dict(cfg)
         self.loss_config = AttentionLossConfig.from_dict(self.loss_cfg)
+        if self.loss_config.alpha_target > 0:
+            check_target_heads(self.loss_config.target_heads, self.model_cfg.heads)
         return FCNAttention(self.model_cfg, self.joint_dim, frame=self.frame_centering())

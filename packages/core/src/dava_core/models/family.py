@@ -8,7 +8,7 @@ from typing import Any
 from torch import Tensor, nn
 
 from dava_core.models.lightning_module import SequenceLightningModule
-from dava_core.models.loss import LossConfig, bidirectional_loss
+from dava_core.models.loss import LossConfig, bidirectional_loss, check_target_heads
 from dava_core.models.model import VARIANTS, ModelConfig, VisuomotorAttentionModel
 from dava_core.models.registry import register_model
 
@@ -22,10 +22,8 @@ class VisuomotorAttentionModule(SequenceLightningModule):
     def build_model(self, cfg: dict[str, Any]) -> nn.Module:
         self.model_cfg = ModelConfig.from_dict(cfg)
         self.loss_config = LossConfig.from_dict(self.loss_cfg)
-        if self.loss_config.alpha_target > 0 and \
-                len(self.loss_config.target_heads) > self.model_cfg.heads:
-            raise ValueError(f"target_heads {list(self.loss_config.target_heads)} name more "
-                             f"parts than the model's {self.model_cfg.heads} heads")
+        if self.loss_config.alpha_target > 0:
+            check_target_heads(self.loss_config.target_heads, self.model_cfg.heads)
         return VisuomotorAttentionModel(self.model_cfg, self.joint_dim,
                                         frame=self.frame_centering())
 

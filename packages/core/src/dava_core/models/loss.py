@@ -34,6 +34,7 @@ state being zero.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -60,13 +61,8 @@ class LossConfig(PlainConfig):
 
     def __post_init__(self) -> None:
         check_signs(self, non_negative=("alpha_feat", "alpha_coord", "alpha_joint",
-                                        "neutral_weight", "alpha_target"))
-        unknown = [t for t in self.target_heads if t not in UV_TARGETS]
-        if unknown:
-            raise ValueError(f"target_heads: unknown part(s) {unknown}; valid: "
-                             f"{', '.join(UV_TARGETS)}")
-        if self.alpha_target > 0 and not self.target_heads:
-            raise ValueError("alpha_target > 0 needs at least one target_heads entry")
+                                        "neutral_weight"))
+        check_attention_target(self)
 
 
 def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tensor,
@@ -105,6 +101,25 @@ def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tenso
     return losses
 
 
+def check_attention_target(cfg: Any) -> None:
+    """``ValueError`` naming the key if a loss config's ``alpha_target`` / ``target_heads``
+    (this module's :class:`LossConfig`, FCN Attention's) are not valid."""
+    check_signs(cfg, non_negative=("alpha_target",))
+    unknown = [t for t in cfg.target_heads if t not in UV_TARGETS]
+    if unknown:
+        raise ValueError(f"target_heads: unknown part(s) {unknown}; valid: "
+                         f"{', '.join(UV_TARGETS)}")
+    if cfg.alpha_target > 0 and not cfg.target_heads:
+        raise ValueError("alpha_target > 0 needs at least one target_heads entry")
+
+
+def check_target_heads(target_heads: tuple[str, ...], heads: int) -> None:
+    """``ValueError`` when ``target_heads`` names more parts than a model has heads."""
+    if len(target_heads) > heads:
+        raise ValueError(f"target_heads {list(target_heads)} name more parts than the model's "
+                         f"{heads} heads")
+
+
 def attention_target_loss(coords: Tensor, target_uv: Tensor | None, mask: Tensor,
                           target_heads: tuple[str, ...]) -> Tensor:
     """Mean squared image distance between head i's coordinate ``coords[:, :, i]`` (B, T, N, 2)
@@ -115,8 +130,6 @@ def attention_target_loss(coords: Tensor, target_uv: Tensor | None, mask: Tensor
                        "privileged/<part>_uv projections); re-collect the dataset with "
                        "`dava-collect`")
     k = len(target_heads)
-    if coords.shape[2] < k:
-        raise ValueError(f"target_heads names {k} parts for a model with {coords.shape[2]} "
-                         "heads")
+    check_target_heads(target_heads, coords.shape[2])
     index = torch.tensor([UV_TARGETS.index(t) for t in target_heads], device=target_uv.device)
     return masked_mse(coords[:, :, :k].float(), target_uv.index_select(2, index), mask)
