@@ -39,6 +39,7 @@ from dava_sim.dataset import Episode
 
 from dava_core.analysis.grasp_precision import precision_metrics
 from dava_core.analysis.motion_choice import ONSET_METRIC, onset_r2
+from dava_core.analysis.probe_names import OBJECT_R2, PROBE_PREFIX
 from dava_core.analysis.teacher_forcing import teacher_forced
 from dava_core.data.datamodule import UV_TARGETS
 from dava_core.training.restart import RestartCheck
@@ -149,9 +150,6 @@ def position_r2(coords: Sequence[np.ndarray], episodes: Sequence[Episode],
     return np.where(ss_tot > 1e-12, 1.0 - ss_res / np.maximum(ss_tot, 1e-12), 0.0)
 
 
-PROBE_PREFIX = "attention"
-
-
 def available_targets(episodes: Sequence[Episode]) -> tuple[str, ...]:
     """The :data:`TARGETS` whose projections every episode carries."""
     return tuple(t for t in TARGETS if all(f"{t}_uv" in ep.privileged for ep in episodes))
@@ -253,7 +251,7 @@ class ObjectFoundCheck(RestartCheck):
     ``min_r2``. A model without attention coordinates passes (nothing to check; a warning says
     so). :meth:`factory` reads the dataset once for every attempt's check."""
 
-    name = "attention/object_r2"
+    name = OBJECT_R2
 
     def __init__(self, episodes: Sequence[Episode], epoch: int, min_r2: float,
                  source: str = "the dataset") -> None:
@@ -276,7 +274,7 @@ class ObjectFoundCheck(RestartCheck):
 
     def measure(self, pl_module: L.LightningModule) -> float | None:
         try:
-            return probe_metrics(pl_module, self.episodes).get(f"{PROBE_PREFIX}/object_r2")
+            return probe_metrics(pl_module, self.episodes).get(OBJECT_R2)
         except NoAttentionError:
             warnings.warn(f"{type(pl_module.model).__name__} has no attention coordinates: the "
                           "restart check passes it", stacklevel=1)

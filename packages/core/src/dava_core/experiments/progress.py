@@ -24,10 +24,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from dava_core.analysis.probe_names import OBJECT_R2
 from dava_core.experiments import tracking as tr
-from dava_core.experiments.report import PROBE_METRIC as OBJECT_R2
 
-TRAIN_LOSS = "train/loss"
 # success_curve.success_curve_metric(motion, "count"); not imported: that module loads torch and
 # Lightning (8 s), which a status command does not need
 CURVE = "val_success/{motion}/count"
@@ -69,7 +68,7 @@ def run_progress(client: Any, run: Any, experiment: str, now_ms: float | None = 
     """The standing of ``run`` (an MLflow ``Run``) from its metric histories."""
     now_ms = time.time() * 1000 if now_ms is None else now_ms
     rid, tags, params = run.info.run_id, run.data.tags, run.data.params
-    history = sorted(client.get_metric_history(rid, TRAIN_LOSS), key=lambda m: m.timestamp)
+    history = sorted(client.get_metric_history(rid, tr.TRAIN_LOSS), key=lambda m: m.timestamp)
     # a resumed or restarted fit logs a step again: its newest entry per step counts
     by_step = {m.step: m for m in history}
     steps = sorted(by_step)

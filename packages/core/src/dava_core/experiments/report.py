@@ -27,6 +27,7 @@ from pathlib import Path
 import pandas as pd
 from mlflow.tracking import MlflowClient
 
+from dava_core.analysis.probe_names import OBJECT_R2
 from dava_core.experiments import tracking as tr
 
 
@@ -426,7 +427,7 @@ def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
     return lines
 
 
-PROBE_METRIC = "attention/object_r2"
+PROBE_METRIC = OBJECT_R2  # the attention probe's bottle R^2
 
 
 def _history(client: MlflowClient, run_id: str, key: str) -> list:
@@ -872,7 +873,7 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
         "failures (pooled)": frame["failures"].replace("", EMPTY),
     }).set_index("lever")
     jumps = {rid: loss_jump([(m.timestamp, m.step, m.value)
-                             for m in client.get_metric_history(rid, "train/loss")])
+                             for m in client.get_metric_history(rid, tr.TRAIN_LOSS)])
              for rid in lever_run_ids(frame)}
     training = lever_training_frame(runs, frame, jumps)
     training["model"] = training["model"].map(lambda m: labels.get(m, m))

@@ -42,6 +42,7 @@ from mlflow.tracking import MlflowClient
 MOTIONS: tuple[str, ...] = ("picking", "dragging", "consecutive")
 SUCCESS_KINDS: tuple[str, ...] = ("count", "trials", "rate")
 VAL_LOSS_JOINT = "val/loss_joint"
+TRAIN_LOSS = "train/loss"  # the weighted training loss, per epoch
 EXPERT = "expert"
 MEAN_PLAN = "mean_plan"  # the blind reference cell (dava_core.evaluation.mean_plan)
 # Reference cells: evaluated on the same trials as the models, never trained. The expert plans
