@@ -154,8 +154,8 @@ def test_each_baseline_has_at_least_the_proposed_models_parameters() -> None:
 @pytest.mark.parametrize("name", NAMES)
 def test_training_conv_layout_changes_no_value(name: str) -> None:
     """The baselines' conv stacks run channels_last in training and evaluation alike
-    (dava_core.models.encoder.in_conv_layout), so in the precision training uses here
-    (``trainer.precision=auto``: native bf16, else fp32; emulated bf16 has no LSTM kernel) the
+    (dava_core.models.encoder.in_conv_layout), so in the precision ``trainer.precision=auto``
+    picks here (native bf16, else fp32; emulated bf16 has no LSTM kernel) the
     training outputs and gradients equal the evaluation's bit for bit."""
     from dava_core.training.precision import native_bf16
 

@@ -279,12 +279,13 @@ def test_unknown_model_group_lists_the_options() -> None:
 
 
 def test_precision_auto_is_settled_before_the_cell_is_named(tmp_path: Path) -> None:
-    """The quick preset asks for auto; resolve_runtime writes what this machine computes in
-    into the config (so the config hash, the params and the run say it); a wrong value is a
-    ConfigError naming the key."""
+    """``trainer.precision=auto``: resolve_runtime writes what this machine computes in into
+    the config (so the config hash, the params and the run say it); a wrong value is a
+    ConfigError naming the key. The quick preset pins fp32 (the same fit on every CPU)."""
     from dava_core.training.precision import resolve_precision
 
-    cfg = _compose("config", ["experiment=quick"], tmp_path)
+    assert _compose("config", ["experiment=quick"], tmp_path).trainer.precision == "32-true"
+    cfg = _compose("config", ["experiment=quick", "trainer.precision=auto"], tmp_path)
     assert cfg.trainer.precision == "auto"
     dc.validate(cfg, check_dataset=False)
     cfg = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])

@@ -10,9 +10,10 @@ One line per run: experiment, lever, model, seed, epochs done of ``trainer.max_e
 per epoch over the last ten, the time left at that rate, the last training and validation
 joint loss, the last closed-loop success curve (``val_success``, picking / dragging /
 consecutive) and the attention probe's bottle R^2. A RUNNING run that logged nothing for ten
-epochs' time (or 30 minutes before its first epoch) is marked ``stale``: its process is gone (a
-killed session leaves its runs RUNNING); the same training command resumes it from its last
-checkpoint. Reads the store only.
+epochs' time (or 30 minutes before its first epoch) is marked ``stale``: its process is most
+likely gone (a killed session leaves its runs RUNNING; the store cannot tell that from a
+process that is paused or starved of CPU); the same training command resumes a gone one from
+its last checkpoint. Reads the store only.
 """
 
 from __future__ import annotations
@@ -167,8 +168,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     stale = sum(r.stale for r in rows)
     if stale:
         print(f"\n{stale} stale run(s): RUNNING in the store, nothing logged for ten epochs' "
-              "time; the process is gone. The same training command resumes them from their "
-              "last checkpoint.")
+              "time. If their processes are gone (a killed session; `ps` tells it from a paused "
+              "or starved one), the same training command resumes them from their last "
+              "checkpoint.")
     return 0
 
 

@@ -3,8 +3,9 @@
 # The recipe (docs/notebook/recipe-search.md, "Training recipe"; every lever measured there): command labels,
 # the quick dataset (`make collect`: 24 demonstrations per motion, 3 cm position jitter), the
 # picking episodes taken three times per epoch, Adam lr 3e-3 annealed by a cosine to 3e-5, gradient
-# clipping at 1, bf16 autocast where the CPU has it natively (trainer.precision=auto; fp32
-# elsewhere: emulated bf16 is 7x slower, dava_core.training.precision), batches of equal-length episodes, image
+# clipping at 1, fp32 on every CPU (trainer.precision=32-true: in bf16 autocast, which `auto`
+# chose on CPUs with native bf16, the recipe's three seeds scored 7/17/2 of 90 on the selection
+# layouts against fp32's 28/37/12, at the same speed; docs/models.md), batches of equal-length episodes, image
 # augmentation, input-joint noise 0.01, joint dropout 0.7 (a sequence's input joints held at its
 # first frame: the motion must be read from the image), image hold 0.5 over 1..10 steps (a
 # sequence's input images held at its first frame: the start must be chosen from it; not for
@@ -39,7 +40,7 @@ trainer:
   lr_schedule: cosine
   lr_min_ratio: 0.01
   gradient_clip_val: 1.0
-  precision: auto  # bf16 autocast where native (AMX-bf16, AVX512-BF16), else fp32
+  precision: 32-true  # the recipe's numbers on every CPU (auto: bf16 where native, a worse fit)
   accelerator: cpu
   val_every_n_epochs: 10
   checkpoint_every_n_epochs: 10
