@@ -5,7 +5,7 @@
 # picking episodes taken three times per epoch, Adam lr 3e-3 annealed by a cosine to 3e-5, gradient
 # clipping at 1, fp32 on every CPU (trainer.precision=32-true: in bf16 autocast, which `auto`
 # chose on CPUs with native bf16, the recipe's three seeds scored 7/17/2 of 90 on the selection
-# layouts against fp32's 28/37/12, at the same speed; docs/models.md), batches of equal-length episodes, image
+# layouts against fp32's 28/37/12, for at most a quarter more speed; docs/models.md), batches of equal-length episodes, image
 # augmentation, input-joint noise 0.01, joint dropout 0.7 (a sequence's input joints held at its
 # first frame: the motion must be read from the image), image hold 0.5 over 1..10 steps (a
 # sequence's input images held at its first frame: the start must be chosen from it; not for
