@@ -36,7 +36,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from dava_core.models.chunking import CommandReadout, split_joint
+from dava_core.models.chunking import CommandReadout
 from dava_core.models.encoder import per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
@@ -94,7 +94,7 @@ class FCNAttention(nn.Module):
         self.feat_fcn = ConvEncoder(3, filters, cfg.kernel_size, cfg.strides,
                                     final_activation=True)
         self.rnn = SequenceLSTM(2 * n + self.joint_dim, cfg.rnn_units)
-        self.joint_head = nn.Linear(cfg.rnn_units, self.joint_dim * cfg.action_chunk)
+        self.joint_head = nn.Linear(cfg.rnn_units, cfg.readout_size(self.joint_dim))
         self.point_head = nn.Sequential(nn.Linear(cfg.rnn_units, 2 * n), nn.Sigmoid())
         self.decoder = ConvDecoder(n, [*reversed(cfg.conv_filters), 3], cfg.kernel_size,
                                    list(reversed(cfg.strides)))
@@ -121,8 +121,7 @@ class FCNAttention(nn.Module):
         coord_pred = self.point_head(h).reshape(h.shape[0], self.cfg.heads, 2)
         heat = gaussian_heatmap(coord_pred, feat.shape[-2], feat.shape[-1],
                                 self.cfg.heatmap_size)
-        commands = split_joint(self.joint_head(h), self.joint_dim, self.cfg.action_chunk,
-                               joint if self.cfg.joint_residual else None)
+        commands = self.cfg.split(self.joint_head(h), self.joint_dim, joint)
         return commands, coord_pred, self.decoder(heat * feat)
 
     def step(self, image: Tensor, joint: Tensor, state: State) -> tuple[dict[str, Tensor], State]:

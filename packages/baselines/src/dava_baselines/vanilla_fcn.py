@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
-from dava_core.models.chunking import CommandReadout, split_joint
+from dava_core.models.chunking import CommandReadout
 from dava_core.models.encoder import per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
@@ -83,7 +83,7 @@ class VanillaFCN(nn.Module):
                                    final_activation=True)
         self.to_feat = nn.Sequential(nn.Flatten(), nn.Linear(flat, cfg.feat_dim), nn.Tanh())
         self.rnn = SequenceLSTM(cfg.feat_dim + self.joint_dim, cfg.rnn_units)
-        self.joint_head = nn.Linear(cfg.rnn_units, self.joint_dim * cfg.action_chunk)
+        self.joint_head = nn.Linear(cfg.rnn_units, cfg.readout_size(self.joint_dim))
         self.from_state = nn.Sequential(nn.Linear(cfg.rnn_units, flat),
                                         nn.LeakyReLU(LEAKY_SLOPE),
                                         nn.Unflatten(1, (c, *self.map_hw)))
@@ -111,8 +111,7 @@ class VanillaFCN(nn.Module):
     def decode(self, h: Tensor, joint: Tensor) -> tuple[dict[str, Tensor], Tensor]:
         """Hidden states ``(N, rnn_units)`` and the input joints ``(N, J)`` -> ``{"joint": next
         command (N, J)`` (, ``"joint_chunk": (N, k, J)``)}, image ``(N, 3, H, W)``."""
-        commands = split_joint(self.joint_head(h), self.joint_dim, self.cfg.action_chunk,
-                               joint if self.cfg.joint_residual else None)
+        commands = self.cfg.split(self.joint_head(h), self.joint_dim, joint)
         return commands, self.decoder(self.from_state(h))
 
     def step(self, image: Tensor, joint: Tensor, state: State) -> tuple[dict[str, Tensor], State]:

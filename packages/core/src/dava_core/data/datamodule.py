@@ -40,6 +40,7 @@ from torch.utils.data import Dataset as TorchDataset
 
 from dava_core.data.config import AugmentConfig, DataConfig, check_motion_repeat
 from dava_core.data.normalize import Normalizer
+from dava_core.data.plans import mean_plans
 from dava_core.data.windows import WindowedLoader, check_tbptt
 
 # The scene parts the simulator projects into every frame (privileged/<name>_uv), in the
@@ -428,6 +429,13 @@ class DemoDataModule(L.LightningDataModule):
             total += ep.image.sum(axis=0, dtype=np.float64)
             count += len(ep.image)
         return torch.from_numpy((total / count / 255.0).astype(np.float32)).permute(2, 0, 1)
+
+    def mean_plans(self) -> dict[str, Tensor]:
+        """Each motion's mean training command sequence ``{motion: (T, J)}``, scaled like
+        ``target`` (each episode once, however often ``motion_repeat`` takes it): what the
+        blind reference replays and the plan prior starts from."""
+        plans = mean_plans(self._require().splits["train"])
+        return {m: self.normalizer.normalize_joint(torch.from_numpy(p)) for m, p in plans.items()}
 
     @property
     def image_size(self) -> tuple[int, int]:

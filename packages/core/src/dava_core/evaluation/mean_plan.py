@@ -20,6 +20,8 @@ import numpy as np
 from dava_sim.dataset import read_dataset
 from dava_sim.env import ToolUseEnv
 
+from dava_core.data.plans import mean_plans as plans_of
+
 JOINT_DIM = 8
 PLAN_FILE = "mean_plan.npz"  # the artifact name of a mean-plan cell's plans (``plans/``)
 
@@ -27,16 +29,7 @@ PLAN_FILE = "mean_plan.npz"  # the artifact name of a mean-plan cell's plans (``
 def mean_plans(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """``{motion: (T, 8) float32}``: the per-step mean of the training split's commands
     (``action``) per motion; a shorter episode counts as holding its last command."""
-    data = read_dataset(path, splits=("train",))
-    by_motion: dict[str, list[np.ndarray]] = {}
-    for ep in data.splits.get("train", []):
-        by_motion.setdefault(ep.motion, []).append(ep.action)
-    plans = {}
-    for motion, actions in by_motion.items():
-        t = max(len(a) for a in actions)
-        padded = [np.concatenate([a, np.repeat(a[-1:], t - len(a), 0)]) for a in actions]
-        plans[motion] = np.mean(np.stack(padded), axis=0).astype(np.float32)
-    return plans
+    return plans_of(read_dataset(path, splits=("train",)).splits.get("train", []))
 
 
 class MeanPlanPolicy:

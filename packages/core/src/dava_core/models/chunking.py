@@ -18,10 +18,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+from dava_sim.layouts import MOTIONS
 from torch import Tensor
 
 from dava_core.models.masked import masked_mse
 from dava_core.models.plain_config import PlainConfig
+
+PLAN_MOTIONS: tuple[str, ...] = MOTIONS  # the plan prior's motions, in this order
 
 
 def check_chunk(action_chunk: int, chunk_decay: float) -> None:
@@ -44,27 +47,55 @@ class CommandReadout(PlainConfig):
     action_chunk: beyond the paper, the readout also predicts the next ``action_chunk - 1``
         commands and the closed loop applies their temporal ensemble (weights
         ``exp(-chunk_decay * i)``, i = 0 the oldest prediction); 1: one command per step.
+    plan_prior: beyond the paper, the readout is a residual on a mixture of the motions' mean
+        training plans at the current step, the mixture weights being more readout outputs
+        (:mod:`dava_core.models.plan_prior`); off: no plan.
     """
 
     joint_residual: bool = False
     action_chunk: int = 1
     chunk_decay: float = 0.01
+    plan_prior: bool = False
 
     def __post_init__(self) -> None:
         check_chunk(self.action_chunk, self.chunk_decay)
+        if self.plan_prior and self.joint_residual:
+            raise ValueError("plan_prior and joint_residual both anchor the command (to the "
+                             "motions' mean plans, to the input joints): set one of them")
+
+    @property
+    def plan_motions(self) -> int:
+        """Mixture logits the readout adds for the plan prior (0 without it)."""
+        return len(PLAN_MOTIONS) if self.plan_prior else 0
+
+    def readout_size(self, joint_dim: int) -> int:
+        """Outputs of the joint readout layer: the chunk's commands, then the plan logits."""
+        return joint_dim * self.action_chunk + self.plan_motions
+
+    def split(self, readout: Tensor, joint_dim: int, joint_in: Tensor) -> dict[str, Tensor]:
+        """:func:`split_joint` of a readout of :meth:`readout_size` outputs, with the input
+        joints ``joint_in`` as the anchor when ``joint_residual`` is on."""
+        return split_joint(readout, joint_dim, self.action_chunk,
+                           joint_in if self.joint_residual else None, self.plan_motions)
 
 
-def split_joint(readout: Tensor, joint_dim: int, chunk: int, joint_in: Tensor | None = None
-                ) -> dict[str, Tensor]:
-    """``readout`` ``(..., chunk * J)`` -> ``{"joint": (..., J)}`` plus, when ``chunk`` > 1,
-    ``"joint_chunk": (..., chunk, J)`` (offset 0 first). ``joint_in`` ``(..., J)`` given: the
-    readout is a residual on it, added to every offset."""
+def split_joint(readout: Tensor, joint_dim: int, chunk: int, joint_in: Tensor | None = None,
+                plan_motions: int = 0) -> dict[str, Tensor]:
+    """``readout`` ``(..., chunk * J + plan_motions)`` -> ``{"joint": (..., J)}`` plus, when
+    ``chunk`` > 1, ``"joint_chunk": (..., chunk, J)`` (offset 0 first), and with
+    ``plan_motions`` > 0 ``"plan_logits": (..., plan_motions)`` (the last outputs; the plan
+    prior, :mod:`dava_core.models.plan_prior`, adds the plans). ``joint_in`` ``(..., J)``
+    given: the readout is a residual on it, added to every offset."""
+    if plan_motions:
+        readout, logits = readout[..., :-plan_motions], readout[..., -plan_motions:]
     chunked = readout.reshape(*readout.shape[:-1], chunk, joint_dim)
     if joint_in is not None:
         chunked = chunked + joint_in.unsqueeze(-2)
     out = {"joint": chunked[..., 0, :]}
     if chunk > 1:
         out["joint_chunk"] = chunked
+    if plan_motions:
+        out["plan_logits"] = logits
     return out
 
 

@@ -55,6 +55,7 @@ from torch import Tensor, nn
 
 from dava_core.data.normalize import Normalizer
 from dava_core.models.frame import FrameCentering
+from dava_core.models.plan_prior import PlanPrior
 
 CHECKPOINT_FORMAT = 1
 LR_SCHEDULES = ("constant", "cosine")
@@ -129,6 +130,9 @@ class SequenceLightningModule(L.LightningModule):
             raise ValueError(f"normalizer has {self.normalizer.joint_dim} joints, "
                              f"joint_dim is {self.joint_dim}")
         self.model = self.build_model(dict(model or {}))
+        if getattr(getattr(self.model, "cfg", None), "plan_prior", False):
+            # the readout's command becomes a residual on the motions' mean plans
+            self.model = PlanPrior(self.model, self.joint_dim)
         if float(frame_gain) > 0 and getattr(self.model, "frame", None) is None:
             raise ValueError(f"model {self.model_name!r} does not take frame centering "
                              "(its build_model ignores frame_centering()); set frame_gain=0")
@@ -168,6 +172,18 @@ class SequenceLightningModule(L.LightningModule):
             raise ValueError(f"model {self.model_name!r} was built without frame centering "
                              "(frame_gain=0)")
         frame.fit(mean)
+
+    @property
+    def has_plan_prior(self) -> bool:
+        """Whether the model was built with ``plan_prior`` (its plans need :meth:`fit_plans`)."""
+        return isinstance(self.model, PlanPrior)
+
+    def fit_plans(self, plans: dict[str, Tensor]) -> None:
+        """Set the plan prior's mean plans, ``{motion: (T, J)}`` normalised (the training
+        split's, ``DemoDataModule.mean_plans``)."""
+        if not isinstance(self.model, PlanPrior):
+            raise ValueError(f"model {self.model_name!r} was built without plan_prior")
+        self.model.fit(plans)
 
     # ------------------------------------------------------------------ Lightning plumbing
     def _shared_step(self, batch: dict[str, Tensor], stage: str,

@@ -33,7 +33,7 @@ import torch
 from torch import Tensor, nn
 
 from dava_core.models.attention import SpatialAttention
-from dava_core.models.chunking import CommandReadout, split_joint
+from dava_core.models.chunking import CommandReadout
 from dava_core.models.encoder import FCN, per_distinct_frame
 from dava_core.models.frame import FrameCentering
 from dava_core.models.init import keras_init
@@ -130,10 +130,10 @@ class VisuomotorAttentionModel(nn.Module):
         if cfg.predictor == "layered":
             self.predictor = LayeredPredictor(feat_dim, coord_dim, joint_dim, cfg.modal_hidden,
                                               cfg.shared_hidden, cfg.shared_input,
-                                              joint_outputs=joint_dim * cfg.action_chunk)
+                                              joint_outputs=cfg.readout_size(joint_dim))
         else:
             self.predictor = SinglePredictor(feat_dim, coord_dim, joint_dim, cfg.single_hidden,
-                                             joint_outputs=joint_dim * cfg.action_chunk)
+                                             joint_outputs=cfg.readout_size(joint_dim))
         qcls = ActiveQuery if cfg.query == "active" else PassiveQuery
         self.query = qcls(self.predictor.query_state_dim, n, cfg.q_dim, hidden=cfg.query_hidden,
                           bias_std=cfg.query_init_std, norm=cfg.query_norm)
@@ -176,8 +176,7 @@ class VisuomotorAttentionModel(nn.Module):
                  query: Tensor, state_vec: Tensor, hw: tuple[int, int], joint_in: Tensor
                  ) -> dict[str, Tensor]:
         feat_pred, coord_pred, joint_pred = self.predictor.readout(readout_in)
-        joints = split_joint(joint_pred, self.joint_dim, self.cfg.action_chunk,
-                             joint_in if self.cfg.joint_residual else None)
+        joints = self.cfg.split(joint_pred, self.joint_dim, joint_in)
         n = self.cfg.heads
         return {
             **joints,  # "joint" (, "joint_chunk" with an action chunk)

@@ -130,6 +130,8 @@ def _fit_once(name: str, model_keys: dict[str, Any], loss_keys: dict[str, Any], 
                           frame_gain=d.frame_gain)
     if d.frame_gain > 0:  # the mean training frame; a resumed run's checkpoint holds the same one
         module.fit_frame_mean(dm.mean_frame())
+    if module.has_plan_prior:  # the same for a resumed run: its checkpoint holds these plans
+        module.fit_plans(dm.mean_plans())
     ckpt_cb = ModelCheckpoint(dirpath=out / "checkpoints", filename="epoch{epoch:05d}",
                               auto_insert_metric_name=False, monitor=None, save_top_k=1,
                               save_last=True, every_n_epochs=t.checkpoint_every_n_epochs,
