@@ -157,3 +157,15 @@ def test_fcn_attention_takes_it_on_its_keypoints() -> None:
     assert torch.allclose(ln["loss"], lo["loss"] + 2.0 * want)
     with pytest.raises(ValueError, match="target_heads.*'bottle'"):
         build_module("fcn_attention", joint_dim=8, loss={"target_heads": ["bottle"]})
+
+
+def test_a_dataset_without_projections_is_refused_before_training(make_dataset,
+                                                                   tmp_path) -> None:
+    from dava_core.training.train import fit_model
+
+    path = make_dataset()  # the synthetic episodes hold the bottle's projection only
+    with pytest.raises(ValueError, match=f"which {path} lacks: re-collect it with"):
+        fit_model({"name": "active_single", "alpha_target": 1.0}, {"path": path},
+                  {"max_epochs": 1, "accelerator": "cpu"}, tmp_path / "fit", seed=0,
+                  progress_bar=False)
+    assert not (tmp_path / "fit" / "checkpoints").exists()

@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from dava_core.models.chunking import joint_loss
-from dava_core.models.loss import attention_target_loss, check_attention_target
+from dava_core.models.loss import add_attention_target, check_attention_target
 from dava_core.models.masked import masked_mse, next_step_mask
 from dava_core.models.plain_config import PlainConfig, check_signs
 from torch import Tensor
@@ -74,10 +74,7 @@ def next_step_losses(out: dict[str, Tensor], batch: dict[str, Tensor],
         l_coord = masked_mse(out["coord_pred"][:, :-1], target, pair)
         losses["loss_coord"] = l_coord
         total = total + cfg.alpha_coord * l_coord
-        if cfg.alpha_target > 0:
-            l_target = attention_target_loss(out["coords"], batch.get("target_uv"),
-                                             batch["mask"], cfg.target_heads)
-            losses["loss_target"] = l_target
-            total = total + cfg.alpha_target * l_target
+        total = add_attention_target(losses, total, cfg, out["coords"], batch.get("target_uv"),
+                                     batch["mask"])
     losses["loss"] = total
     return losses

@@ -455,6 +455,12 @@ class DemoDataModule(L.LightningDataModule):
         return self._require().attrs
 
     @property
+    def has_uv_targets(self) -> bool:
+        """Whether every training episode holds the part projections of :data:`UV_TARGETS`
+        (what ``target_uv``, the attention-target loss and the probes read)."""
+        return all(episode_uv(ep) is not None for ep in self._require().splits["train"])
+
+    @property
     def has_val(self) -> bool:
         self._require()
         return self.val_set is not None and len(self.val_set) > 0

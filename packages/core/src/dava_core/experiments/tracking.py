@@ -119,14 +119,16 @@ def repo_root(honour_env: bool = True) -> Path:
     return Path.cwd().resolve()
 
 
+def _under_repo(path: str | Path) -> tuple[str, bool]:
+    """``path`` relative to :func:`repo_root` and True when under it, else its name and False."""
+    p, root = Path(path).expanduser().resolve(), repo_root().resolve()
+    return (str(p.relative_to(root)), True) if p.is_relative_to(root) else (p.name, False)
+
+
 def workspace_label(path: str | Path) -> str:
     """A file as a committed report names it: relative to :func:`repo_root` when under it, else
     by its name alone (a report must not name the machine or the user that wrote it)."""
-    p = Path(path).expanduser().resolve()
-    try:
-        return str(p.relative_to(repo_root().resolve()))
-    except ValueError:
-        return p.name
+    return _under_repo(path)[0]
 
 
 def store_label(uri: str) -> str:
@@ -135,9 +137,8 @@ def store_label(uri: str) -> str:
     filter first)."""
     prefix = "sqlite:///"
     if uri.startswith(prefix):
-        path = Path(uri[len(prefix):])
-        under = path.expanduser().resolve().is_relative_to(repo_root().resolve())
-        return f"`sqlite:///{workspace_label(path)}`" + (" (under the repo)" if under else "")
+        label, under = _under_repo(uri[len(prefix):])
+        return f"`sqlite:///{label}`" + (" (under the repo)" if under else "")
     return f"`{uri}`"
 
 

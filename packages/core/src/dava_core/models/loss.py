@@ -87,10 +87,7 @@ def bidirectional_loss(out: dict[str, Tensor], joint_target: Tensor, mask: Tenso
     total = cfg.alpha_feat * l_feat + cfg.alpha_coord * l_coord + cfg.alpha_joint * joint.pop(
         "train")
     losses = {"loss_feat": l_feat, "loss_coord": l_coord, **joint}
-    if cfg.alpha_target > 0:
-        l_target = attention_target_loss(out["coords"], target_uv, mask, cfg.target_heads)
-        losses["loss_target"] = l_target
-        total = total + cfg.alpha_target * l_target
+    total = add_attention_target(losses, total, cfg, out["coords"], target_uv, mask)
     if neutral is not None:
         state = out["state"]
         l_neutral = masked_mse(state, torch.zeros_like(state), neutral & mask)
@@ -118,6 +115,18 @@ def check_target_heads(target_heads: tuple[str, ...], heads: int) -> None:
     if len(target_heads) > heads:
         raise ValueError(f"target_heads {list(target_heads)} name more parts than the model's "
                          f"{heads} heads")
+
+
+def add_attention_target(losses: dict[str, Tensor], total: Tensor, cfg: Any, coords: Tensor,
+                         target_uv: Tensor | None, mask: Tensor) -> Tensor:
+    """With ``cfg.alpha_target`` > 0 (``cfg``: any loss config with ``alpha_target`` and
+    ``target_heads``): put :func:`attention_target_loss` in ``losses`` as ``loss_target`` and
+    return ``total`` plus its weighted term; otherwise ``total`` as it is."""
+    if cfg.alpha_target <= 0:
+        return total
+    l_target = attention_target_loss(coords, target_uv, mask, cfg.target_heads)
+    losses["loss_target"] = l_target
+    return total + cfg.alpha_target * l_target
 
 
 def attention_target_loss(coords: Tensor, target_uv: Tensor | None, mask: Tensor,

@@ -128,6 +128,11 @@ def _fit_once(name: str, model_keys: dict[str, Any], loss_keys: dict[str, Any], 
                           image_size=list(dm.image_size), lr_schedule=t.lr_schedule,
                           lr_min_ratio=t.lr_min_ratio, attention_lr_scale=t.attention_lr_scale,
                           frame_gain=d.frame_gain)
+    if getattr(getattr(module, "loss_config", None), "alpha_target", 0) > 0 \
+            and not dm.has_uv_targets:  # before the first step, not at it
+        raise ValueError(f"model.alpha_target > 0 needs the part projections "
+                         f"(privileged/<part>_uv) of every training episode, which {d.path} "
+                         "lacks: re-collect it with `dava-collect`, or set model.alpha_target=0")
     if d.frame_gain > 0:  # the mean training frame; a resumed run's checkpoint holds the same one
         module.fit_frame_mean(dm.mean_frame())
     if module.has_plan_prior:  # the same for a resumed run: its checkpoint holds these plans
