@@ -873,7 +873,7 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
         "failures (pooled)": frame["failures"].replace("", EMPTY),
     }).set_index("lever")
     jumps = {rid: loss_jump([(m.timestamp, m.step, m.value)
-                             for m in client.get_metric_history(rid, tr.TRAIN_LOSS)])
+                             for m in _history(client, rid, tr.TRAIN_LOSS)])
              for rid in lever_run_ids(frame)}
     training = lever_training_frame(runs, frame, jumps)
     training["model"] = training["model"].map(lambda m: labels.get(m, m))
