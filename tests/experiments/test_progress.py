@@ -63,6 +63,23 @@ def test_progress_of_running_finished_and_stale_runs(tmp_path: Path, capsys) -> 
     assert live[:8] in out and done[:8] not in out
 
 
+def test_a_pause_does_not_inflate_the_rate(tmp_path: Path) -> None:
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = tr.connect(uri)
+    exp = client.create_experiment("lev", artifact_location=(tmp_path / "a").as_uri())
+    run = client.create_run(exp, start_time=T0, tags={tr.TAG_MODEL: "active_layered",
+                                                      tr.TAG_SEED: "0"})
+    client.log_param(run.info.run_id, "trainer.max_epochs", "100")
+    pause_ms = 2 * 3600 * 1000  # stopped for two hours after epoch 15
+    client.log_batch(run.info.run_id, metrics=[
+        Metric("train/loss", 1.0, int(T0 + (e + 1) * 30_000 + (pause_ms if e > 15 else 0)), e)
+        for e in range(20)])
+    now = T0 + 21 * 30_000 + pause_ms
+    (row,) = progress.store_progress(client, ["lev"], now_ms=now)
+    assert abs(row.s_per_epoch - 30.0) < 1e-6 and abs(row.eta_s - 80 * 30.0) < 1e-3
+    assert not row.stale
+
+
 def test_progress_names_an_unknown_experiment(tmp_path: Path, capsys) -> None:
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     tr.connect(uri).create_experiment("present", artifact_location=(tmp_path / "a").as_uri())

@@ -23,6 +23,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 from typing import Any
 
 from dava_core.analysis.probe_names import OBJECT_R2
@@ -76,10 +77,13 @@ def run_progress(client: Any, run: Any, experiment: str, now_ms: float | None = 
     epochs_done = steps[-1] + 1 if steps else 0
     rate = None
     if len(history) >= 2:
+        # the median seconds per epoch of the last RATE_WINDOW epochs: a pause (a job stopped
+        # to let another use the cores, a suspended machine) inflates one interval, not it
         window = history[-(RATE_WINDOW + 1):]
-        span_steps = window[-1].step - window[0].step
-        if span_steps > 0:
-            rate = (window[-1].timestamp - window[0].timestamp) / 1000 / span_steps
+        per_epoch = sorted((b.timestamp - a.timestamp) / 1000 / (b.step - a.step)
+                           for a, b in pairwise(window) if b.step > a.step)
+        if per_epoch:
+            rate = per_epoch[len(per_epoch) // 2]
     elif history:
         rate = (history[0].timestamp - run.info.start_time) / 1000
     last_ms = history[-1].timestamp if history else run.info.start_time
