@@ -457,8 +457,11 @@ class DemoDataModule(L.LightningDataModule):
     @property
     def has_uv_targets(self) -> bool:
         """Whether every training episode holds the part projections of :data:`UV_TARGETS`
-        (what ``target_uv``, the attention-target loss and the probes read)."""
-        return all(episode_uv(ep) is not None for ep in self._require().splits["train"])
+        (what ``target_uv``, the attention-target loss and the probes read): read from the
+        training items, which computed them once at :meth:`setup`."""
+        self._require()
+        assert self.train_set is not None
+        return all("target_uv" in item for item in self.train_set.items)
 
     @property
     def has_val(self) -> bool:
