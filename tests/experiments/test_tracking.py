@@ -156,6 +156,53 @@ def test_four_parallel_processes_lose_nothing(fresh_tracking_uri: str) -> None:
         assert r.data.metrics["success/picking/count"] == int(r.data.tags[tr.TAG_SEED])
 
 
+class _LosesTheDatasetRace:
+    """A client whose first ``log_inputs`` fails as a tracking server's does when another job
+    inserted the same dataset between the store's check and its insert (the call is rolled
+    back); every other call goes to the real client."""
+
+    RACE = ("BAD_REQUEST: (sqlite3.IntegrityError) UNIQUE constraint failed: "
+            "datasets.experiment_id, datasets.name, datasets.digest")
+
+    def __init__(self, client: tr.MlflowClient, error: str = RACE) -> None:
+        self.client, self.error, self.calls = client, error, 0
+
+    def log_inputs(self, *args, **kwargs):
+        self.calls += 1
+        if self.calls == 1:
+            raise tr.MlflowException(self.error)
+        return self.client.log_inputs(*args, **kwargs)
+
+
+def _tiny_h5(path: Path) -> Path:
+    from dava_sim.dataset import write_dataset
+    return write_dataset(path, dict(mujoco_version="3.17.0", control_hz=10, physics_dt=0.002,
+                                    image_height=8, image_width=8, camera={}, config={"seed": 0},
+                                    seed=0, phase_names=["neutral"]), {"train": []})
+
+
+def test_a_job_that_loses_the_dataset_race_links_the_winners_row(tracking_uri: str,
+                                                                   tmp_path: Path) -> None:
+    """Two jobs of one sweep log the same dataset: the one whose insert lost the race (CI saw
+    it through a tracking server) retries and is linked to the row the other inserted."""
+    client = tr.connect(tracking_uri)
+    exp = tr.get_or_create_experiment(client, "race")
+    path = _tiny_h5(tmp_path / "quick.h5")
+    runs = [client.create_run(exp).info.run_id for _ in range(2)]
+    tr.log_dataset(client, runs[0], path, "f" * 64)
+    loser = _LosesTheDatasetRace(client)
+    tr.log_dataset(loser, runs[1], path, "f" * 64)
+    assert loser.calls == 2
+    for run_id in runs:
+        (inp,) = client.get_run(run_id).inputs.dataset_inputs
+        assert (inp.dataset.name, inp.dataset.digest) == ("quick", "f" * tr.DATASET_DIGEST_LEN)
+    # any other failure is not retried
+    other = _LosesTheDatasetRace(client, error="INVALID_PARAMETER_VALUE: bad digest")
+    with pytest.raises(tr.MlflowException, match="bad digest"):
+        tr.log_dataset(other, runs[1], path, "f" * 64)
+    assert other.calls == 1
+
+
 def test_unreachable_server_fails_fast_with_the_fix() -> None:
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))

@@ -404,6 +404,8 @@ def set_tags(client: MlflowClient, run_id: str, tags: Mapping[str, str]) -> None
 
 
 DATASET_DIGEST_LEN = 32  # MLflow's dataset digest column holds 36 characters
+DATASET_RACE_ERRORS: tuple[str, ...] = ("unique constraint failed: datasets",
+                                        "duplicate entry", "duplicate key value") + LOCK_ERRORS
 
 
 def log_dataset(client: MlflowClient, run_id: str, path: str | Path, checksum: str,
@@ -423,8 +425,13 @@ def log_dataset(client: MlflowClient, run_id: str, path: str | Path, checksum: s
     dataset = Dataset(name=path.stem, digest=checksum[:DATASET_DIGEST_LEN], source_type="local",
                       source=json.dumps({"uri": str(path.resolve())}),
                       profile=json.dumps(profile, default=str))
-    client.log_inputs(run_id, datasets=[DatasetInput(
-        dataset, tags=[InputTag("mlflow.data.context", context)])])
+    # The store links an existing (experiment, name, digest) row or inserts a new one, but it
+    # checks and inserts without a lock: two jobs starting at once against one tracking server
+    # can both insert, and the loser's whole call is rolled back with sqlite's UNIQUE error. On
+    # the retry the winner's row exists and is linked, so retrying loses and duplicates nothing.
+    with_retry(client.log_inputs, run_id, datasets=[DatasetInput(
+        dataset, tags=[InputTag("mlflow.data.context", context)])],
+        attempts=5, errors=DATASET_RACE_ERRORS)
 
 
 try:  # Hydra is a dependency of dava_core, but keep tracking importable without it.
