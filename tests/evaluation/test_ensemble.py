@@ -113,7 +113,8 @@ def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkp
     exp = client.create_experiment("src", artifact_location=(tmp_path / "art").as_uri())
     runs = []
     for seed, model in ((4, "active_layered"), (2, "active_layered"), (5, "vanilla_fcn")):
-        run = client.create_run(exp, tags={tr.TAG_MODEL: model, tr.TAG_SEED: str(seed)})
+        run = client.create_run(exp, tags={tr.TAG_MODEL: model, tr.TAG_SEED: str(seed),
+                                           tr.TAG_GIT_COMMIT: f"c{seed}"})
         client.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
         runs.append(run.info.run_id)
     common = ["--layout-set", "selection", "--data", str(data), "--motions", "picking",
@@ -131,6 +132,7 @@ def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkp
     assert tags[tr.TAG_ENSEMBLE_SEEDS] == "2,4"
     assert tags["dava.source_run"] == f"{runs[0]} {runs[1]}"
     assert tags["dava.ensemble_reduce"] == "median"
+    assert tags[tr.TAG_SOURCE_COMMIT] == "c2 c4"  # where the members were trained
     runs_frame = load_runs(client, "lev")
     frame = lever_frame(runs_frame)
     assert lever_training_frame(runs_frame, frame)["seeds"].tolist() == ["{2,4}"]

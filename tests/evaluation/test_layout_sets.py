@@ -128,6 +128,8 @@ def test_dava_eval_tracks_an_eval_time_lever(tmp_path: Path) -> None:
     assert run.data.tags[tr.TAG_LEVER] == "baseline"
     assert run.data.tags[tr.TAG_LAYOUT_SET] == "selection"
     assert run.data.tags[tr.TAG_MODEL] == "mean_plan"
+    from dava_sim.dataset import array_checksum  # the plans' dataset, named as a fit names it
+    assert run.data.tags[tr.TAG_DATASET_CHECKSUM] == array_checksum(data)
     assert run.data.metrics["success/picking/trials"] == 2
     # the trials are kept with the run, as a training run keeps its own (lever tables read them)
     assert {a.path for a in client.list_artifacts(run.info.run_id, "eval")} == {

@@ -366,3 +366,28 @@ def test_lever_table_says_where_successes_fall_against_the_blind(tracking_uri: s
     md = (out / "ov-levers" / "levers.md").read_text()
     assert "## Where they succeed, against the blind" in md
     assert "| seeing | Active+Layered | picking | 0/3 | 7/7 |" in md
+
+
+def _used(*rows: dict) -> pd.DataFrame:
+    base = {"model": "active_layered", "seed": 0, "run_id": "r", "config_hash": "h",
+            "preset": "quick", "sweep": "", "dataset_checksum": "d1", "commit": "B",
+            "dirty": False, "source_commit": ""}
+    return pd.DataFrame([{**base, **r} for r in rows])
+
+
+def test_provenance_names_training_commits_and_counts_only_recorded_values() -> None:
+    """A blind run that records no preset does not make a table 'mix 2 presets'; evaluations of
+    checkpoints trained elsewhere name those commits and warn that the table mixes them."""
+    none = pd.DataFrame()
+    fits = _used({"seed": 0}, {"seed": 1},
+                 {"model": "mean_plan", "preset": "", "dataset_checksum": ""})
+    text = "\n".join(report.provenance_lines(fits, none))
+    assert "Warning" not in text and "trained at" not in text
+    evals = _used({"seed": 0, "source_commit": "A1"}, {"seed": 1, "source_commit": "A2"},
+                  {"model": "mean_plan", "preset": ""})
+    text = "\n".join(report.provenance_lines(evals, none))
+    assert "- Checkpoints trained at: A1, A2, B" in text
+    assert "mixes 3 commits (its checkpoints were trained" in text
+    assert "mixes 2 presets" not in text and "mixes 2 datasets" not in text
+    mixed = _used({"dataset_checksum": "d1"}, {"dataset_checksum": "d2", "seed": 1})
+    assert "- **Warning: the table mixes 2 datasets.**" in report.provenance_lines(mixed, none)

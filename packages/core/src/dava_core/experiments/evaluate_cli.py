@@ -201,6 +201,9 @@ def track_result(args: argparse.Namespace, result: EvalResult,
 
     client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
     model, seed, tags = ("expert", "0", {}) if args.expert else ("mean_plan", "0", {})
+    if args.mean_plan is not None:  # the blind's plans are the dataset's: name it like a fit
+        from dava_sim.dataset import array_checksum
+        tags = {tr.TAG_DATASET_CHECKSUM: array_checksum(args.mean_plan)}
     if args.run_id:
         model, seed, tags = source or _source_tags(client, args.run_id)
         if len(args.run_id) > 1:
@@ -248,7 +251,10 @@ def _source_tags(client: Any, run_ids: Sequence[str]) -> tuple[str, str, dict[st
     seeds = [m.get(tr.TAG_SEED, "") for m in members]
     tags = {tr.TAG_PRESET: members[0].get(tr.TAG_PRESET, ""),
             tr.TAG_DATASET_CHECKSUM: members[0].get(tr.TAG_DATASET_CHECKSUM, ""),
-            "dava.source_run": " ".join(run_ids)}
+            "dava.source_run": " ".join(run_ids),
+            # the commit(s) the checkpoints were trained at: a report of evaluations names them
+            tr.TAG_SOURCE_COMMIT: " ".join(sorted({m.get(tr.TAG_GIT_COMMIT, "") for m in members
+                                                   if m.get(tr.TAG_GIT_COMMIT)}))}
     seed = seeds[0]
     if len(run_ids) > 1:
         if len(set(seeds)) < len(seeds) or not all(s.lstrip("-").isdigit() for s in seeds):

@@ -143,6 +143,8 @@ def load_runs(client: MlflowClient, experiment: str) -> pd.DataFrame:
                 "dataset_checksum": t.get(tr.TAG_DATASET_CHECKSUM, ""),
                 "commit": t.get(tr.TAG_GIT_COMMIT, ""),
                 "dirty": t.get(tr.TAG_GIT_DIRTY, "") == "true",
+                # an evaluation of another run's checkpoint: where that was trained
+                "source_commit": t.get(tr.TAG_SOURCE_COMMIT, ""),
                 "error": t.get(tr.TAG_ERROR, ""),
                 # runs from before the tag existed were evaluated on the test layouts
                 "layout_set": t.get(tr.TAG_LAYOUT_SET, "test"),
@@ -400,20 +402,33 @@ def _tex_table(df: pd.DataFrame, caption: str) -> str:
 def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
     """Markdown bullet lines: commits, checksums, presets, run ids, excluded runs."""
 
+    def values(col: str) -> list[str]:
+        """The distinct recorded values of ``col`` (a run that records none is not one)."""
+        return sorted({str(v) for v in used.get(col, pd.Series(dtype=str)) if str(v)})
+
     def uniq(col: str) -> list[str]:
-        return sorted({str(v) for v in used[col] if str(v)}) or ["(none recorded)"]
+        return values(col) or ["(none recorded)"]
 
     commits = sorted({f"{r.commit}{' (dirty)' if r.dirty else ''}" for r in used.itertuples()
                       if r.commit}) or ["(none recorded)"]
+    # an evaluation of checkpoints names the commit(s) they were trained at; a fit is its own
+    trained = sorted({c for r in used.itertuples()
+                      for c in str(getattr(r, "source_commit", "") or r.commit).split() if c})
     lines = [
         f"- Commit(s): {', '.join(commits)}",
         f"- Dataset checksum(s): {', '.join(uniq('dataset_checksum'))}",
         f"- Preset(s): {', '.join(uniq('preset'))}; sweep(s): {', '.join(uniq('sweep'))}",
     ]
+    if trained and trained != values("commit"):
+        lines.append(f"- Checkpoints trained at: {', '.join(trained)}")
     for col, what in (("commit", "commits"), ("dataset_checksum", "datasets"),
                       ("preset", "presets")):
-        if used[col].nunique() > 1:
-            lines.append(f"- **Warning: the table mixes {used[col].nunique()} {what}.**")
+        if len(values(col)) > 1:
+            lines.append(f"- **Warning: the table mixes {len(values(col))} {what}.**")
+    both = set(trained) | set(values("commit"))
+    if len(values("commit")) <= 1 < len(both):
+        lines.append(f"- **Warning: the table mixes {len(both)} commits (its checkpoints were "
+                     "trained at other commits than they were evaluated at).**")
     lines.append("- Runs used:")
     for r in used.itertuples():
         lines.append(f"  - {r.model} seed {r.seed}: `{r.run_id}` (config {r.config_hash})")
