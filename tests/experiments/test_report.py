@@ -197,6 +197,15 @@ def test_report_shows_one_layout_set(tracking_uri: str, tmp_path: Path,
         capsys.readouterr().err
 
 
+def test_epochs_to_a_loss_is_the_first_validation_at_or_below_it() -> None:
+    history = [(5, 19, 0.9), (1, 9, 2.0), (9, 29, 1.5), (2, 39, 0.5)]
+    assert report.epochs_to_loss(history, 1.0) == 20
+    assert report.epochs_to_loss(history, 0.5) == 40
+    assert report.epochs_to_loss(history, 0.1) is None
+    # a step logged twice (a resumed fit): its last entry counts
+    assert report.epochs_to_loss([(1, 9, 0.1), (7, 9, 3.0), (8, 19, 0.2)], 1.0) == 20
+
+
 def test_loss_jump_is_the_rise_above_the_best_so_far() -> None:
     assert report.loss_jump([(0, 0, 1.0), (1, 1, 0.5), (2, 2, 0.2)]) == 1.0  # falls throughout
     assert report.loss_jump([(0, 0, 1.0), (1, 1, 0.1), (2, 2, 0.5), (3, 3, 0.05)]) == \
@@ -224,7 +233,11 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
             {m: (k, 30) for m, k in zip(tr.MOTIONS, ks, strict=True)}))
         tr.log_metrics(client, cell.run_id, {
             "failure/picking/never_grasped": 30 - ks[0] - 2, "failure/picking/not_lifted": 2,
-            tr.VAL_LOSS_JOINT: 1e-3 * (seed + 1), "time/fit_s": 600.0 * (seed + 1)})
+            "time/fit_s": 600.0 * (seed + 1)})
+        # validation every 10 epochs; chunking's seed 0 is at 1.4e-3 after 10 epochs already
+        first = 1.4e-3 if (lever, seed) == ("chunking", 0) else 5e-3
+        tr.log_metrics(client, cell.run_id, {tr.VAL_LOSS_JOINT: first}, step=9)
+        tr.log_metrics(client, cell.run_id, {tr.VAL_LOSS_JOINT: 1e-3 * (seed + 1)}, step=19)
         if lever == "chunking":  # a spike at epoch 3 for seed 0: 6.0 after a best of 0.4
             curve = [1.0, 0.5, 0.4, 6.0 if seed == 0 else 0.35, 0.3]
             for epoch, loss in enumerate(curve):
@@ -264,9 +277,12 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
     # the training of each lever, per seed: last validation joint loss, fit minutes
     # and the threads each seed's fit ran on (another thread count is another fit)
     # and the largest rise of the training loss above its best so far (- : none logged)
-    assert "| chunking | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 | 1 2 | x15.0 x1.0 |" \
-        in md
-    assert "| baseline | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 | 1 2 | - - |" in md
+    # and the epochs it took to reach the baseline's median last validation loss (1.5e-3)
+    assert "| chunking | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 | 1 2 | x15.0 x1.0 " \
+        "| 10 never |" in md
+    assert "| baseline | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 20 | 1 2 | - - " \
+        "| 20 never |" in md
+    assert "Active+Layered 1.50e-03" in md
     # and the commits of those runs only (the untagged run's is not among them)
     assert md.count("- Commit(s):") == 1 and set(frame["commits"]) == {row["commits"]}
     # on the test layouts there are no lever runs: one clear error

@@ -755,6 +755,16 @@ def loss_jump(history: Sequence[tuple[int, int, float]]) -> float:
     return jump
 
 
+def epochs_to_loss(history: Sequence[tuple[int, int, float]], target: float) -> int | None:
+    """The first epoch count (step + 1) at which a logged validation loss is at or below
+    ``target``, from ``(timestamp, step, value)`` entries (a step logged twice: its last
+    entry); None when it never is. "The same learning in less time" is read from it."""
+    last: dict[int, float] = {}
+    for _, step, value in sorted(history):
+        last[int(step)] = float(value)
+    return next((k + 1 for k in sorted(last) if last[k] <= target), None)
+
+
 TRIALS_ARTIFACT = "eval/trials.csv"
 
 
@@ -836,11 +846,14 @@ def lever_run_ids(frame: pd.DataFrame) -> list[str]:
 
 
 def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame,
-                         jumps: dict[str, float] | None = None) -> pd.DataFrame:
+                         jumps: dict[str, float] | None = None,
+                         to_target: dict[str, int | None] | None = None) -> pd.DataFrame:
     """Per (lever, model) of the lever table: each seed's last validation joint loss, fit
     minutes, torch threads and, given ``jumps`` (run id -> :func:`loss_jump`), the largest
-    training-loss jump (``-`` for a run that did not train: a reference, or a re-evaluation;
-    threads ``-`` where the run does not record them)."""
+    training-loss jump, and given ``to_target`` (run id -> :func:`epochs_to_loss` of the
+    baseline's median last validation loss), the epochs it took to reach it (``-`` for a run
+    that did not train: a reference, or a re-evaluation; ``never`` for one that did not reach
+    it; threads ``-`` where the run does not record them)."""
     used = runs[runs["run_id"].isin(lever_run_ids(frame))].sort_values("seed")
     rows = []
     for (lever, model), sub in used.groupby(["lever", "model"], sort=True):
@@ -855,8 +868,28 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame,
             threads=" ".join(str(v) or "-" for v in sub["torch_threads"]),
             loss_jump=" ".join(
                 "-" if pd.isna(j := (jumps or {}).get(str(r), float("nan"))) else f"x{j:.1f}"
+                for r in sub["run_id"]),
+            epochs_to_baseline=" ".join(
+                "-" if str(r) not in (to_target or {}) else
+                ("never" if (e := (to_target or {})[str(r)]) is None else str(e))
                 for r in sub["run_id"])))
     return pd.DataFrame(rows)
+
+
+def baseline_loss_targets(runs: pd.DataFrame, frame: pd.DataFrame, baseline: str
+                          ) -> dict[str, float]:
+    """Per model: the median last validation joint loss of the ``baseline`` lever's runs (the
+    loss another lever must reach to learn as much; models without one are left out)."""
+    if tr.VAL_LOSS_JOINT not in runs:
+        return {}
+    used = runs[runs["run_id"].isin(lever_run_ids(frame)) & (runs["lever"] == baseline)]
+    return {str(m): float(v) for m, v in
+            used.groupby("model")[tr.VAL_LOSS_JOINT].median().dropna().items()}
+
+
+def _targets_text(targets: dict[str, float], labels: dict[str, str]) -> str:
+    return ", ".join(f"{labels.get(m, m)} {v:.2e}" for m, v in sorted(targets.items())) or \
+        "no baseline run logged one"
 
 
 def write_lever_table(client: MlflowClient, experiment: str, out: Path,
@@ -890,12 +923,21 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
     jumps = {rid: loss_jump([(m.timestamp, m.step, m.value)
                              for m in _history(client, rid, tr.TRAIN_LOSS)])
              for rid in lever_run_ids(frame)}
-    training = lever_training_frame(runs, frame, jumps)
+    targets = baseline_loss_targets(runs, frame, baseline)
+    model_of = dict(zip(runs["run_id"], runs["model"], strict=True))
+    to_target = {}
+    for rid in lever_run_ids(frame):
+        history = [(m.timestamp, m.step, m.value)
+                   for m in _history(client, rid, tr.VAL_LOSS_JOINT)]
+        if history and model_of.get(rid) in targets:
+            to_target[rid] = epochs_to_loss(history, targets[model_of[rid]])
+    training = lever_training_frame(runs, frame, jumps, to_target)
     training["model"] = training["model"].map(lambda m: labels.get(m, m))
     training = training.rename(columns={
         "val_loss_joint": "last val joint loss, per seed", "fit_min": "fit minutes, per seed",
         "threads": "torch threads, per seed",
-        "loss_jump": "largest train-loss jump, per seed"})
+        "loss_jump": "largest train-loss jump, per seed",
+        "epochs_to_baseline": f"epochs to the {baseline} val loss, per seed"})
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     commits = sorted({c for cs in frame["commits"] for c in str(cs).split()})  # runs used
     overlap, overlap_note = blind_overlap_table(client, frame, baseline)
@@ -915,7 +957,11 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           "fit at another thread count is another fit (docs/models.md): compare levers at the "
           "same one. The largest train-loss jump is the most an epoch's training loss rose "
           "above the lowest before it (x1.0: never; x10 or more: a spike, an update that went "
-          "too far).", "",
+          "too far). Epochs to the baseline's validation loss: the first validation epoch "
+          f"at which the run's joint loss was at or below the median last one of the "
+          f"`{baseline}` runs of its model ({_targets_text(targets, labels)}; `never`: not "
+          "reached; validation runs every `trainer.val_every_n_epochs`): less is the same "
+          "fit in fewer updates.", "",
           _md_table(training.set_index("lever")), "",
           *_overlap_md(overlap, overlap_note, labels),
           f"- Commit(s): {', '.join(commits) or '(none recorded)'}",
