@@ -73,6 +73,20 @@ def test_attention_lr_scale_gives_keys_and_queries_their_own_rate(name: str) -> 
         build_module(name, joint_dim=8, attention_lr_scale=0.0)
 
 
+def test_adam_beta2_reaches_the_optimiser_and_bad_values_are_refused() -> None:
+    name = next(iter(VARIANTS))
+    (group,) = build_module(name, joint_dim=8).configure_optimizers().param_groups
+    assert group["betas"] == (0.9, 0.999)  # torch's default, the checkpoints' of before
+    (group,) = build_module(name, joint_dim=8, adam_beta2=0.99).configure_optimizers().param_groups
+    assert group["betas"] == (0.9, 0.99)
+    for bad in (1.0, 0.0, True):
+        with pytest.raises(ValueError, match="adam_beta2 must be in"):
+            build_module(name, joint_dim=8, adam_beta2=bad)
+    from dava_core.training.config import TrainerConfig
+    with pytest.raises(ValueError, match="adam_beta2"):
+        TrainerConfig(adam_beta2=1.5)
+
+
 def test_training_without_the_nan_fill_gives_the_same_weights(tmp_path, synth_writer,
                                                               monkeypatch) -> None:
     """fit_model turns off torch's NaN fill of new buffers under deterministic algorithms

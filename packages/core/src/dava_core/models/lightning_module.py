@@ -63,7 +63,7 @@ _META_KEY = "dava"
 
 
 def check_optimiser(lr: Any, lr_schedule: Any, lr_min_ratio: Any,
-                    attention_lr_scale: Any) -> None:
+                    attention_lr_scale: Any, adam_beta2: Any = 0.999) -> None:
     """The one check of the optimiser settings (this module's, and ``trainer.*`` in the Hydra
     config through :class:`dava_core.training.config.TrainerConfig`); ``ValueError`` naming the
     key."""
@@ -76,6 +76,8 @@ def check_optimiser(lr: Any, lr_schedule: Any, lr_min_ratio: Any,
         raise ValueError(f"lr_min_ratio must be in [0, 1], got {lr_min_ratio}")
     if not float(attention_lr_scale) > 0:
         raise ValueError(f"attention_lr_scale must be > 0, got {attention_lr_scale}")
+    if isinstance(adam_beta2, bool) or not 0.0 < float(adam_beta2) < 1.0:
+        raise ValueError(f"adam_beta2 must be in (0, 1), got {adam_beta2}")
 
 
 def _detached(state: Any) -> Any:
@@ -103,11 +105,12 @@ class SequenceLightningModule(L.LightningModule):
         lr_min_ratio: float = 0.01,
         attention_lr_scale: float = 1.0,
         frame_gain: float = 0.0,
+        adam_beta2: float = 0.999,
     ) -> None:
         super().__init__()
         if not float(frame_gain) >= 0:
             raise ValueError(f"frame_gain must be >= 0 (0 = frames as they are), got {frame_gain}")
-        check_optimiser(lr, lr_schedule, lr_min_ratio, attention_lr_scale)
+        check_optimiser(lr, lr_schedule, lr_min_ratio, attention_lr_scale, adam_beta2)
         self.save_hyperparameters({
             "model_name": str(model_name),
             "joint_dim": int(joint_dim),
@@ -120,6 +123,7 @@ class SequenceLightningModule(L.LightningModule):
             "lr_min_ratio": float(lr_min_ratio),
             "attention_lr_scale": float(attention_lr_scale),
             "frame_gain": float(frame_gain),
+            "adam_beta2": float(adam_beta2),
         })
         self.model_name = str(model_name)
         self.joint_dim = int(joint_dim)
@@ -232,9 +236,16 @@ class SequenceLightningModule(L.LightningModule):
         where the heads look) in their own group at ``lr * attention_lr_scale``: under Adam a
         high rate grows the keys and queries until every softmax is one-hot on a static cell
         before the predictor can say which cell matters (docs/notebook/recipe-search.md, "Training
-        recipe")."""
+        recipe").
+
+        ``adam_beta2``: Adam's second-moment decay (torch's default 0.999). With 0.999 the
+        estimate of a gradient's scale lags about 1000 updates, so a gradient that grows
+        suddenly is divided by a stale, small scale and the step overshoots: the quick recipe's
+        loss spikes. 0.99 follows the scale within about 100 updates."""
         lr = float(self.hparams["lr"])
-        opt = torch.optim.Adam(self.param_groups(lr), lr=lr)
+        # a checkpoint of before the key has torch's default
+        beta2 = float(self.hparams.get("adam_beta2", 0.999))
+        opt = torch.optim.Adam(self.param_groups(lr), lr=lr, betas=(0.9, beta2))
         if self.hparams.get("lr_schedule", "constant") == "constant":
             return opt
         epochs = max(int(self.trainer.max_epochs or 1), 1)

@@ -30,6 +30,7 @@ class TrainerConfig:
     lr_schedule: str = "constant"  # constant | cosine (per epoch, to lr * lr_min_ratio)
     lr_min_ratio: float = 0.01
     attention_lr_scale: float = 1.0  # x lr for keys + queries (models with attention_parameters)
+    adam_beta2: float = 0.999  # Adam's second-moment decay (torch's default; 0.99 adapts faster)
     gradient_clip_val: float | None = None
     # > 0: truncated BPTT, every training batch cut into windows of this many steps, one update
     # each, the recurrent state carried across (dava_core.data.windows); 0: whole sequences
@@ -53,7 +54,8 @@ class TrainerConfig:
         if isinstance(self.max_epochs, bool) or not int(self.max_epochs) >= 1:
             raise ValueError(f"max_epochs must be a positive number of epochs, got "
                              f"{self.max_epochs!r}")
-        check_optimiser(self.lr, self.lr_schedule, self.lr_min_ratio, self.attention_lr_scale)
+        check_optimiser(self.lr, self.lr_schedule, self.lr_min_ratio, self.attention_lr_scale,
+                        self.adam_beta2)
         # the value only: whether the data's batches allow windows is the data module's check
         check_tbptt(self.tbptt_steps, bucketed=True)
         if self.gradient_clip_val is not None and not float(self.gradient_clip_val) > 0:

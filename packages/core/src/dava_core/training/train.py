@@ -127,7 +127,7 @@ def _fit_once(name: str, model_keys: dict[str, Any], loss_keys: dict[str, Any], 
                           lr=t.lr, normalizer=dm.normalizer.to_dict(),
                           image_size=list(dm.image_size), lr_schedule=t.lr_schedule,
                           lr_min_ratio=t.lr_min_ratio, attention_lr_scale=t.attention_lr_scale,
-                          frame_gain=d.frame_gain)
+                          frame_gain=d.frame_gain, adam_beta2=t.adam_beta2)
     if getattr(getattr(module, "loss_config", None), "alpha_target", 0) > 0 \
             and not dm.has_uv_targets:  # before the first step, not at it
         raise ValueError(f"model.alpha_target > 0 needs the part projections "

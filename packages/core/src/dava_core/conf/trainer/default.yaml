@@ -4,6 +4,7 @@ lr: 0.001
 lr_schedule: constant   # constant | cosine (annealed per epoch to lr * lr_min_ratio)
 lr_min_ratio: 0.01
 attention_lr_scale: 1.0  # x lr for what decides where the heads look (keys, queries; docs/notebook/recipe-search.md)
+adam_beta2: 0.999       # Adam's second-moment decay (torch's default); 0.99 follows a growing gradient's scale faster
 gradient_clip_val: null
 tbptt_steps: 0          # > 0: truncated BPTT, batches cut into windows of this many steps (data/windows.py)
 accelerator: auto
