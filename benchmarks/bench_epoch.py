@@ -5,10 +5,11 @@ Per setting (the recipe as `dava-train experiment=quick model=<model>` composes 
 recipe with one lever taken back), on data/quick.h5 (`make collect`):
   * batches and recurrent steps per epoch (sum over batches of B x T, tail hold included);
   * seconds of one training epoch, timed inside Lightning's epoch (forward + backward + Adam,
-    bf16 autocast as the recipe sets it; no set-up, validation, success curve or probes),
+    at the recipe's precision (fp32); no set-up, validation, success curve or probes),
     trained by the table's own `fit_from_config`, with the given torch threads.
 
 Usage: .venv/bin/python benchmarks/bench_epoch.py [--model active_layered] [--threads 1]
+           [--only "batch"]   # the settings whose name contains the text, and the recipe
 """
 
 from __future__ import annotations
@@ -31,6 +32,15 @@ SETTINGS: dict[str, list[str]] = {
     "  without tail hold": ["data.augment.tail_hold_steps=0"],
     "  picking x2 instead of x3": ["data.motion_repeat.picking=2"],
     "  without image hold": ["data.augment.image_hold=0"],
+    # Larger batches: fewer updates per epoch, each on more sequences (issue 30's untried lever).
+    "  batch 10 instead of 5": ["data.batch_size=10"],
+    "  batch 20 instead of 5": ["data.batch_size=20"],
+    # A quarter of the pixels: the same demonstrations rendered at 32x32
+    # (`dava-collect --image-size 32 --out data/quick32.h5`, otherwise as `make collect`).
+    "  images 32x32 instead of 64": ["data.name=quick32", "data.image_height=32",
+                                     "data.image_width=32"],
+    "  images 32x32, strides 2,2,1": ["data.name=quick32", "data.image_height=32",
+                                      "data.image_width=32", "model.strides=[2,2,1]"],
 }
 # One epoch of training only: no validation epoch, success curve or probes.
 ONE_EPOCH = ["trainer.max_epochs=1", "trainer.val_every_n_epochs=2",
@@ -52,11 +62,15 @@ def main() -> None:
     ap.add_argument("--model", default="active_layered")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads (the table runs two jobs of 1 thread on 2 cores)")
+    ap.add_argument("--only", default="",
+                    help="run only the settings whose name contains this text (and the recipe)")
     args = ap.parse_args()
+    settings = {name: o for name, o in SETTINGS.items()
+                if not o or args.only.lower() in name.lower()}
     torch.set_num_threads(args.threads)
     print(f"{args.model}, quick preset, {args.threads} torch thread(s), one epoch each")
-    print(f"{'setting':28s} {'batches':>7s} {'B x T':>7s} {'s/epoch':>8s}")
-    for name, overrides in SETTINGS.items():
+    print(f"{'setting':28s} {'batches':>7s} {'B x T':>7s} {'s/epoch':>8s} {'s/update':>8s}")
+    for name, overrides in settings.items():
         with tempfile.TemporaryDirectory() as tmp:
             cfg = compose(["experiment=quick", f"model={args.model}", *ONE_EPOCH, *overrides],
                           Path(tmp))
@@ -67,7 +81,8 @@ def main() -> None:
             # the shapes the epoch trained on: the same collate, tail hold included
             shapes = [b["mask"].shape for b in trainer.datamodule.train_dataloader()]
         steps = sum(b * t for b, t in shapes)
-        print(f"{name:28s} {len(shapes):7d} {steps:7d} {timer.seconds:8.1f}")
+        print(f"{name:28s} {len(shapes):7d} {steps:7d} {timer.seconds:8.1f} "
+              f"{timer.seconds / len(shapes):8.3f}")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ model at its quick-recipe settings on raw frames and on frames centred at the re
 
 Usage: .venv/bin/python benchmarks/bench_learnability.py [--steps 200] [--blob 4] [--threads 1]
        [--size 64] [--models active_layered,fcn_attention]   (128x128 frames: --size 128 --blob 8)
-       .venv/bin/python benchmarks/bench_learnability.py --task [--models ...]
+       .venv/bin/python benchmarks/bench_learnability.py --task [--models ...] [--size 32]
 """
 
 from __future__ import annotations
@@ -50,10 +50,10 @@ def recipe_frame_gain() -> float:
     return float(cfg.data.frame_gain)
 
 
-def task_table(steps: int, only: set[str]) -> None:
+def task_table(steps: int, only: set[str], size: int = 64) -> None:
     gain = recipe_frame_gain()
     print(f"task-frame check: {steps} Adam steps (lr 3e-3), batch 8 x T 8, the bottle's image "
-          f"position from the first frame (quick-recipe model settings)")
+          f"position from the first {size}x{size} frame (quick-recipe model settings)")
     print(f"{'model':<18} {'frames':<22} {'pos_err':>8} {'guess':>6} {'head_dist':>9} {'s':>6}")
     for name in (*FAMILY, "fcn_attention", "vanilla_fcn"):
         if only and name not in only:
@@ -61,7 +61,8 @@ def task_table(steps: int, only: set[str]) -> None:
         model, loss = recipe_settings(name)
         for label, g in (("raw", 0.0), (f"centred x {gain:g}", gain)):
             t0 = time.perf_counter()
-            r = task_frame_check(name, steps=steps, frame_gain=g, model=model, loss=loss)
+            r = task_frame_check(name, steps=steps, frame_gain=g, model=model, loss=loss,
+                                 size=size)
             hd = f"{r.head_dist:.3f}" if r.head_dist is not None else "-"
             print(f"{name:<18} {label:<22} {r.pos_err:8.3f} {r.mean_guess:6.3f} {hd:>9} "
                   f"{time.perf_counter() - t0:6.1f}", flush=True)
@@ -92,7 +93,7 @@ def main() -> None:
         p.error(f"unknown model(s) {sorted(only - known)}; known: {', '.join(sorted(known))}")
     torch.set_num_threads(a.threads)
     if a.task:
-        task_table(a.steps, only)
+        task_table(a.steps, only, a.size)
         return
     print(f"blob check: {a.steps} Adam steps (lr 3e-3), batch 8 x T 8, "
           f"{a.blob}x{a.blob}-pixel blob on {a.size}x{a.size} frames")

@@ -53,6 +53,27 @@ def test_paper_sizes_on_64x64() -> None:
     assert [cells[c].hidden_size for c in ("feat", "coord", "joint", "shared")] == [30, 30, 30, 20]
 
 
+def test_per_layer_strides_give_32x32_frames_the_8x8_maps_of_64x64() -> None:
+    model = make("active_layered", strides=[2, 2, 1])
+    _, _, hw = model.encode(torch.rand(1, 3, 32, 32))
+    assert hw == (8, 8)
+    assert [m.stride for m in model.fcn_key.net if isinstance(m, torch.nn.Conv2d)] == \
+        [(2, 2), (2, 2), (1, 1)]
+    # stepping the closed loop on them still reproduces the teacher-forced forward
+    model.eval()
+    g = torch.Generator().manual_seed(3)
+    img, joint = torch.rand(B, T, 3, 32, 32, generator=g), torch.rand(B, T, J, generator=g)
+    with torch.no_grad():
+        full = model(img, joint)
+        stepped, _ = step_through(model, img, joint)
+    torch.testing.assert_close(stepped["joint"], full["joint"], rtol=1e-5, atol=1e-5)
+    # the plain dict round trip (checkpoints, YAML) keeps them
+    assert ModelConfig.from_dict(model.cfg.to_dict()).strides == (2, 2, 1)
+    for bad in ([2, 2], [2, 0, 1]):
+        with pytest.raises(ValueError, match="strides"):
+            make("active_layered", strides=bad)
+
+
 def test_position_grid_is_pixel_centres_x_col_y_row() -> None:
     g = position_grid(2, 4)
     assert torch.allclose(g[0], torch.tensor([0.125, 0.25]))

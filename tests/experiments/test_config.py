@@ -132,6 +132,7 @@ def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Pat
     (["model.heads=0"], r"model.heads must be > 0, got 0 \(model 'active_layered'\)"),
     (["model.query_norm=0"], "model.query_norm must be > 0 or null"),
     (["model=fcn_attention", "model.strides=[2,1]"], "model.strides needs 3 entries"),
+    (["model.strides=[2,2]"], r"model.strides must be empty \(stride 2 at every layer\) or one"),
     (["model.value_activation=relu"], "model.value_activation must be one of linear, tanh"),
     (["model.action_chunk=0"], "model.action_chunk must be an integer >= 1"),
     (["model=vanilla_fcn", "model.chunk_decay=-1"], "model.chunk_decay must be >= 0"),

@@ -24,14 +24,15 @@ PADDING_MODES = ("zeros", "replicate")
 
 
 class FCN(nn.Module):
-    """``(B, 3, H, W)`` in [0, 1] -> ``(B, out_channels, ~H/8, ~W/8)``."""
+    """``(B, 3, H, W)`` in [0, 1] -> ``(B, out_channels, ~H/s, ~W/s)``, s the product of the
+    strides (8 at stride 2). ``stride``: one for every layer, or one per layer."""
 
     def __init__(
         self,
         out_channels: int,
         hidden: Sequence[int] = (30, 30),
         kernel: int = 3,
-        stride: int = 2,
+        stride: int | Sequence[int] = 2,
         in_channels: int = 3,
         padding_mode: str = "zeros",
     ) -> None:
@@ -41,8 +42,11 @@ class FCN(nn.Module):
                              f"got {padding_mode!r}")
         layers: list[nn.Module] = []
         chans = [in_channels, *hidden, out_channels]
-        for i, (cin, cout) in enumerate(zip(chans[:-1], chans[1:], strict=True)):
-            layers.append(nn.Conv2d(cin, cout, kernel, stride, padding=kernel // 2,
+        strides = [int(stride)] * (len(chans) - 1) if isinstance(stride, int) else list(stride)
+        if len(strides) != len(chans) - 1:
+            raise ValueError(f"need one stride per conv layer ({len(chans) - 1}), got {strides}")
+        for i, (cin, cout, s) in enumerate(zip(chans[:-1], chans[1:], strides, strict=True)):
+            layers.append(nn.Conv2d(cin, cout, kernel, s, padding=kernel // 2,
                                     padding_mode=padding_mode))
             if i < len(chans) - 2:
                 # LeakyReLU(0.3) as in the lab's models: no dead units on a tiny dataset. In

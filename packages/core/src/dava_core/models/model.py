@@ -58,6 +58,9 @@ class ModelConfig(CommandReadout):
     fcn_hidden: tuple[int, ...] = (30, 30)  # FCN filters before the last layer
     kernel: int = 3
     stride: int = 2
+    # One stride per FCN layer (len(fcn_hidden) + 1 of them); empty: ``stride`` at every layer.
+    # 32x32 frames at (2, 2, 1) give the 8x8 maps that 64x64 frames give at stride 2.
+    strides: tuple[int, ...] = ()
     query_hidden: tuple[int, ...] = (300, 100, 60)  # Active MLP, then q_dim * N
     modal_hidden: int = 30
     shared_hidden: int = 20
@@ -86,6 +89,11 @@ class ModelConfig(CommandReadout):
         super().__post_init__()
         check_signs(self, positive=("heads", "q_dim", "v_dim", "kernel", "stride",
                                     "modal_hidden", "shared_hidden", "single_hidden"))
+        if self.strides and (len(self.strides) != len(self.fcn_hidden) + 1
+                             or not all(int(v) >= 1 for v in self.strides)):
+            raise ValueError(f"strides must be empty (stride {self.stride} at every layer) or "
+                             f"one stride >= 1 per FCN layer ({len(self.fcn_hidden) + 1}), got "
+                             f"{list(self.strides)}")
         if self.query not in ("active", "passive"):
             raise ValueError(f"query must be 'active' or 'passive', got {self.query!r}")
         if self.predictor not in ("layered", "single"):
@@ -119,7 +127,7 @@ class VisuomotorAttentionModel(nn.Module):
         self.cfg, self.joint_dim = cfg, joint_dim
         self.frame = frame  # input-frame centering (dava_core.models.frame), or None
         n = cfg.heads
-        fcn = dict(hidden=cfg.fcn_hidden, kernel=cfg.kernel, stride=cfg.stride,
+        fcn = dict(hidden=cfg.fcn_hidden, kernel=cfg.kernel, stride=cfg.strides or cfg.stride,
                    padding_mode=cfg.fcn_padding)
         self.fcn_key = FCN(n * cfg.q_dim, **fcn)  # FCN1 -> K
         self.fcn_value = FCN(n * cfg.v_dim, **fcn)  # FCN2 -> V

@@ -162,18 +162,18 @@ def task_frame_check(model_name: str, steps: int = 200, lr: float = 3e-3,
                      frame_gain: float = 0.0, seed: int = 0, batch: int = 8, t: int = 8,
                      n_train: int = 24, n_test: int = 10,
                      model: dict[str, Any] | None = None,
-                     loss: dict[str, Any] | None = None) -> TaskFrameReport:
+                     loss: dict[str, Any] | None = None, size: int = 64) -> TaskFrameReport:
     """The blob check on the task's own frames: train ``model_name`` to output the bottle's
     image position from the first frame of ``n_train`` layouts per motion (held over ``t``
     steps; input joints a constant 0.5) for ``steps`` Adam steps, then measure on ``n_test``
-    other layouts per motion. Few distinct frames, a low-contrast bottle and the arm in view
-    make it harder than the blob: the limit the training data sets, in seconds.
-    ``frame_gain`` > 0 centres the frames on the training frames' mean
-    (:mod:`dava_core.models.frame`)."""
+    other layouts per motion, frames rendered ``size`` pixels a side. Few distinct frames, a
+    low-contrast bottle and the arm in view make it harder than the blob: the limit the
+    training data sets, in seconds. ``frame_gain`` > 0 centres the frames on the training
+    frames' mean (:mod:`dava_core.models.frame`)."""
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    train_img, train_uv = task_frames(n_train, seed=10_000 + seed)
-    test_img, test_uv = task_frames(n_test, seed=20_000 + seed)
+    train_img, train_uv = task_frames(n_train, seed=10_000 + seed, size=size)
+    test_img, test_uv = task_frames(n_test, seed=20_000 + seed, size=size)
     size = list(train_img.shape[1:3])
     module = build_module(model_name, joint_dim=2, model=model, loss=loss, lr=lr,
                           normalizer={"joint_min": [0.0, 0.0], "joint_max": [1.0, 1.0],

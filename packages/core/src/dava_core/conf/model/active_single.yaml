@@ -10,6 +10,7 @@ v_dim: 10
 fcn_hidden: [30, 30]          # FCN1/FCN2 filters; the last layer has q_dim x heads
 kernel: 3
 stride: 2
+strides: []                   # one per FCN layer (3), replacing `stride`: [2, 2, 1] for 32x32 frames
 query_hidden: [300, 100, 60]  # Active query MLP, then q_dim x heads
 modal_hidden: 30
 shared_hidden: 20
