@@ -407,3 +407,66 @@ def test_provenance_names_training_commits_and_counts_only_recorded_values() -> 
     assert "mixes 2 presets" not in text and "mixes 2 datasets" not in text
     mixed = _used({"dataset_checksum": "d1"}, {"dataset_checksum": "d2", "seed": 1})
     assert "- **Warning: the table mixes 2 datasets.**" in report.provenance_lines(mixed, none)
+
+
+def _lever_runs(client, experiment: str, counts: dict[tuple[str, int], tuple[int, ...]]) -> None:
+    """Finished Active+Layered runs on the selection layouts, one per (lever, seed)."""
+    for (lever, seed), ks in counts.items():
+        cell = cells.open_cell(client, experiment, model="active_layered", seed=seed,
+                               cfg={"lever": lever},
+                               extra_tags={tr.TAG_LAYOUT_SET: "selection", tr.TAG_LEVER: lever})
+        tr.log_metrics(client, cell.run_id, tr.success_metrics(
+            {m: (k, 30) for m, k in zip(tr.MOTIONS, ks, strict=True)}))
+        cells.finish_run(client, cell.run_id)
+
+
+def test_a_lever_is_compared_with_a_recorded_baseline(tracking_uri: str, tmp_path: Path,
+                                                      capsys) -> None:
+    """--record: a lever table of a store that is gone still gives the baseline's counts; the
+    store's own runs of a lever win over the record's, and the rows say where they are from."""
+    client = tr.connect(tracking_uri)
+    out = tmp_path / "reports"
+    _lever_runs(client, "old", {("fp32", 0): (20, 10, 5), ("fp32", 1): (10, 12, 5),
+                                ("other", 0): (1, 1, 1)})
+    assert report.main(["--experiment", "old", "--levers", "--out", str(out),
+                        "--tracking-uri", tracking_uri]) == 0
+    record = out / "old-levers" / "levers.csv"
+    # a new store (here: another experiment) with the lever only, and its own 'other' runs
+    _lever_runs(client, "new", {("faster", 0): (29, 11, 4), ("faster", 1): (28, 12, 6),
+                                ("other", 0): (2, 2, 2)})
+    assert report.main(["--experiment", "new", "--levers", "--baseline", "fp32", "--out",
+                        str(out), "--tracking-uri", tracking_uri, "--record", str(record),
+                        "--record-levers", "fp32", "other"]) == 0
+    frame = pd.read_csv(out / "new-levers-vs-fp32" / "levers.csv")
+    base = frame[(frame.lever == "fp32") & (frame.motion == "picking")].iloc[0]
+    assert (base["per_seed"], base["count"], base["source"]) == ("20/30 10/30", 30, str(record))
+    assert len(base["run_ids"].split()) == 2
+    lever = frame[(frame.lever == "faster") & (frame.motion == "picking")].iloc[0]
+    assert lever["source"] == "store" and lever["vs_baseline"] == "above fp32"  # 57/60 vs 30/60
+    assert frame[(frame.lever == "faster") & (frame.motion == "dragging")].iloc[0][
+        "vs_baseline"] == "≈ fp32"  # 23/60 against 22/60
+    other = frame[(frame.lever == "other") & (frame.motion == "picking")].iloc[0]
+    assert (other["count"], other["source"]) == (2, "store")  # the store's own run, not 1
+    md = (out / "new-levers-vs-fp32" / "levers.md").read_text()
+    assert "| fp32 (record) | Active+Layered | picking | 0 1 | 20/30 10/30 | 30/60 |" in md
+    assert f"an earlier lever table ({record})" in md
+    # a table made with a record records the record again, keeping the first source
+    again = report.read_records([out / "new-levers-vs-fp32" / "levers.csv"], ["fp32", "faster"])
+    assert set(again[again.lever == "fp32"]["source"]) == {str(record)}
+    assert set(again[again.lever == "faster"]["source"]) == {
+        str(out / "new-levers-vs-fp32" / "levers.csv")}
+    capsys.readouterr()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    for extra, needle in (
+            (["--record", str(tmp_path / "none.csv")], "cannot read it"),
+            (["--record", str(bad)], "not a lever table's levers.csv"),
+            (["--record", str(record), "--record-levers", "absent"],
+             "no row of lever(s) absent"),
+            (["--record-levers", "fp32"], "give --record LEVERS_CSV too")):
+        assert report.main(["--experiment", "new", "--levers", "--baseline", "fp32", "--out",
+                            str(out), "--tracking-uri", tracking_uri, *extra]) == 2
+        assert needle in capsys.readouterr().err, extra
+    assert report.main(["--experiment", "new", "--out", str(out), "--tracking-uri",
+                        tracking_uri, "--record", str(record)]) == 2
+    assert "give --levers too" in capsys.readouterr().err

@@ -669,13 +669,16 @@ def with_baseline_runs(runs: pd.DataFrame, run_ids: Sequence[str], baseline: str
 
 
 def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
-                baseline: str = "baseline") -> pd.DataFrame:
+                baseline: str = "baseline", records: pd.DataFrame | None = None
+                ) -> pd.DataFrame:
     """One row per (lever, model, motion) from the runs tagged ``dava.lever`` and evaluated on
     ``layout_set`` (FINISHED, with success metrics; the newest per lever, model and seed):
     per-seed counts, the pooled count, and against the ``baseline`` lever of the same model
     the difference of the pooled rates, its Newcombe interval and one-sided Fisher p-values
     (``above``/``below`` at p < 0.05, else ``≈``). :func:`with_baseline_runs` composes the
-    baseline from named runs first."""
+    baseline from named runs first. ``records`` (:func:`read_records`) adds the rows of
+    (lever, model) pairs this store has no run of, from earlier lever tables: column
+    ``source`` says which rows are the store's (``store``) and which a record's (its path)."""
     ok = runs[(runs["status"] == "FINISHED") & (runs["lever"].astype(str) != "")
               & (runs.get("layout_set", "test") == layout_set)]
     ok = ok[[_has_success(r) for _, r in ok.iterrows()]] if len(ok) else ok
@@ -700,14 +703,23 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
             pooled[(str(lever), str(model), motion)] = (
                 sum(ks), sum(ns), [f"{k}/{n}" for k, n in zip(ks, ns, strict=True)],
                 [_seed_label(r) for _, r in has.iterrows()], list(has["run_id"]),
-                sorted({str(c) for c in has["commit"] if str(c)}), _failures(has, motion))
+                sorted({str(c) for c in has["commit"] if str(c)}), _failures(has, motion),
+                "store")
+    live = {(lever, model) for lever, model, _ in pooled}
+    for r in (records.itertuples() if records is not None else ()):
+        if (r.lever, r.model) in live:  # the store's own runs of a lever win over a record
+            continue
+        pooled[(r.lever, r.model, r.motion)] = (
+            int(r.count), int(r.trials), str(r.per_seed).split(), str(r.seeds).split(),
+            str(r.run_ids).split(), str(r.commits).split(), str(r.failures), r.source)
     rows = []
-    for (lever, model, motion), (k, n, per_seed, seeds, ids, commits, fails) in sorted(
+    for (lever, model, motion), (k, n, per_seed, seeds, ids, commits, fails, source) in sorted(
             pooled.items()):
         row: dict[str, object] = dict(lever=lever, model=model, motion=motion,
                                       seeds=" ".join(seeds), per_seed=" ".join(per_seed),
                                       count=k, trials=n, rate=k / n, failures=fails,
-                                      run_ids=" ".join(ids), commits=" ".join(commits))
+                                      run_ids=" ".join(ids), commits=" ".join(commits),
+                                      source=source)
         base = pooled.get((baseline, model, motion))
         if base is not None and lever != baseline:
             kb, nb = base[0], base[1]
@@ -718,6 +730,46 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
                        vs_baseline=_verdict(pa, pb, baseline))
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+RECORD_COLUMNS = ("lever", "model", "motion", "seeds", "per_seed", "count", "trials",
+                  "failures", "run_ids", "commits")
+
+
+def read_records(paths: Sequence[str | Path], levers: Sequence[str]) -> pd.DataFrame:
+    """The rows of ``levers`` from earlier lever tables (``levers.csv`` files that
+    ``dava-report --levers`` wrote), with their path as ``source``: a store that is gone
+    (another machine, a lost ``mlruns/``) still gives the counts a lever is compared with.
+    A record's rows that were themselves taken from a record keep their first source.
+    ``ReportError`` for a missing or foreign file or a lever none of them holds."""
+    frames = []
+    for path in paths:
+        path = Path(path)
+        try:
+            frame = pd.read_csv(path, dtype={"seeds": str, "per_seed": str, "run_ids": str,
+                                             "commits": str, "failures": str})
+        except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+            raise ReportError(f"--record {path}: cannot read it ({exc}); give the levers.csv "
+                              "of a lever table (reports/<experiment>-levers*/levers.csv)"
+                              ) from exc
+        missing = [c for c in RECORD_COLUMNS if c not in frame]
+        if missing:
+            raise ReportError(f"--record {path}: not a lever table's levers.csv (no column(s) "
+                              f"{', '.join(missing)})")
+        frame = frame[frame["lever"].astype(str).isin(levers)].copy()
+        frame["failures"] = frame["failures"].fillna("")
+        first = frame["source"] if "source" in frame else pd.Series("store", index=frame.index)
+        frame["source"] = [str(path) if str(v) in ("store", "nan") else str(v) for v in first]
+        frames.append(frame[[*RECORD_COLUMNS, "source"]])
+    found = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
+        columns=[*RECORD_COLUMNS, "source"])
+    absent = sorted(set(levers) - set(found["lever"].astype(str)))
+    if absent:
+        raise ReportError(f"--record: no row of lever(s) {', '.join(absent)} in "
+                          f"{', '.join(map(str, paths))}; --record-levers names the levers "
+                          "to take (default: the --baseline lever)")
+    # the first record that holds a (lever, model) pair gives it
+    return found.drop_duplicates(["lever", "model", "motion"], keep="first")
 
 
 def _seed_label(run: pd.Series) -> str:
@@ -793,6 +845,8 @@ def blind_overlap_table(client: MlflowClient, frame: pd.DataFrame, baseline: str
     from dava_core.analysis.blind_overlap import overlap_frame
 
     cache: dict[str, pd.DataFrame | None] = {}
+    if "source" in frame:  # a record's runs are not in this store: no trials to read
+        frame = frame[frame["source"] == "store"]
     ref = frame[(frame["lever"] == baseline) & (frame["model"] == "mean_plan")]
     if ref.empty:
         return pd.DataFrame(), f"no blind reference (`mean_plan`) in the `{baseline}` lever"
@@ -894,14 +948,18 @@ def _targets_text(targets: dict[str, float], labels: dict[str, str]) -> str:
 
 def write_lever_table(client: MlflowClient, experiment: str, out: Path,
                       layout_set: str = "selection", baseline: str = "baseline",
-                      baseline_runs: Sequence[str] = ()) -> Path:
+                      baseline_runs: Sequence[str] = (), records: Sequence[str | Path] = (),
+                      record_levers: Sequence[str] = ()) -> Path:
     """``<out>/<experiment>-levers/levers.{md,csv}`` from the experiment's lever runs; against
     another baseline than ``baseline`` (or one composed of ``baseline_runs``):
-    ``<out>/<experiment>-levers-vs-<baseline>/``, beside the main table."""
+    ``<out>/<experiment>-levers-vs-<baseline>/``, beside the main table. ``records``: earlier
+    levers.csv files whose rows of ``record_levers`` (default: the baseline) join the table
+    where this store has no run of them (:func:`read_records`)."""
+    recorded = read_records(records, list(record_levers) or [baseline]) if records else None
     runs = load_runs(client, experiment)
     if baseline_runs:
         runs = with_baseline_runs(runs, baseline_runs, baseline, layout_set)
-    frame = lever_frame(runs, layout_set, baseline)
+    frame = lever_frame(runs, layout_set, baseline, recorded)
     if frame.empty:
         raise ReportError(f"experiment {experiment!r} has no FINISHED run tagged with a lever "
                           f"(tracking.lever=...) on the {layout_set} layouts")
@@ -910,8 +968,11 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
     folder.mkdir(parents=True, exist_ok=True)
     frame.to_csv(folder / "levers.csv", index=False)
     labels = dict(columns())
+    from_record = frame["source"] != "store"
     table = pd.DataFrame({
-        "lever": frame["lever"], "model": frame["model"].map(lambda m: labels.get(m, m)),
+        "lever": [f"{lv} (record)" if rec else lv
+                  for lv, rec in zip(frame["lever"], from_record, strict=True)],
+        "model": frame["model"].map(lambda m: labels.get(m, m)),
         "motion": frame["motion"], "seeds": frame["seeds"], "per seed": frame["per_seed"],
         "pooled": [f"{k}/{n}" for k, n in zip(frame["count"], frame["trials"], strict=True)],
         f"vs {baseline}": [
@@ -953,6 +1014,10 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise. A lever "
           "is taken only when it holds over three seeds.", "",
           _md_table(table), "",
+          *([f"`(record)`: not this store's runs; the counts, run ids and commits of an "
+             f"earlier lever table ({', '.join(sorted(set(frame.loc[from_record, 'source'])))}"
+             "), given with `--record`. Their training is in that table.", ""]
+            if from_record.any() else []),
           "Training, per seed (`-`: a reference or a re-evaluation, which did not train). A "
           "fit at another thread count is another fit (docs/models.md): compare levers at the "
           "same one. The largest train-loss jump is the most an epoch's training loss rose "
@@ -997,7 +1062,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "unique prefixes), whatever lever they are tagged with, named "
                              "--baseline in the table: e.g. plain fits of the recipe at the "
                              "levers' thread count")
+    parser.add_argument("--record", action="append", default=[], metavar="LEVERS_CSV",
+                        help="--levers: an earlier lever table's levers.csv; its rows of the "
+                             "--record-levers (default: the --baseline lever) join the table "
+                             "where this store has no run of them, marked (record). "
+                             "Repeatable")
+    parser.add_argument("--record-levers", nargs="+", default=(), metavar="LEVER",
+                        help="--levers --record: the levers to take from the record(s)")
     args = parser.parse_args(argv)
+    if (args.record or args.record_levers) and not args.levers:
+        print("dava-report: error: --record adds rows to a lever table: give --levers too",
+              file=sys.stderr)
+        return 2
+    if args.record_levers and not args.record:
+        print("dava-report: error: --record-levers names levers of a --record file: give "
+              "--record LEVERS_CSV too", file=sys.stderr)
+        return 2
     if args.baseline_runs and not args.levers:
         print("dava-report: error: --baseline-runs composes the baseline of a lever table: "
               "give --levers too", file=sys.stderr)
@@ -1008,7 +1088,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             path = write_lever_table(client, args.experiment,
                                      args.out or tr.repo_root() / "reports",
                                      args.layout_set or "selection", args.baseline,
-                                     args.baseline_runs)
+                                     args.baseline_runs, args.record, args.record_levers)
         except (ReportError, tr.TrackingError) as exc:
             print(f"dava-report: error: {exc}", file=sys.stderr)
             return 2
