@@ -263,6 +263,13 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
     assert row["vs_baseline"] == "above baseline" and row["p_above_baseline"] < 1e-6
     drag = frame[(frame.lever == "chunking") & (frame.motion == "dragging")].iloc[0]
     assert drag["vs_baseline"] == "≈ baseline"  # 42/60 against 38/60
+    # every model row is also compared with the blind reference (12/30 on every motion)
+    assert row["vs_blind"] == "above blind" and row["p_above_blind"] < 1e-4  # 52/60
+    base_pick = frame[(frame.lever == "baseline") & (frame.model == "active_layered")
+                      & (frame.motion == "picking")].iloc[0]
+    assert base_pick["vs_blind"] == "below blind"  # 12/60 against 12/30
+    assert drag["vs_blind"] == "above blind"  # 42/60 against 12/30
+    assert pd.isna(blind["vs_blind"])  # the reference is not compared with itself
     # what the failed trials failed at, pooled over the seeds, most frequent first
     assert row["failures"] == "never_grasped 4, not_lifted 4"
     assert frame[(frame.lever == "baseline") & (frame.motion == "picking")].iloc[0][

@@ -712,6 +712,12 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
         pooled[(r.lever, r.model, r.motion)] = (
             int(r.count), int(r.trials), str(r.per_seed).split(), str(r.seeds).split(),
             str(r.run_ids).split(), str(r.commits).split(), str(r.failures), r.source)
+    # the blind reference every row is also compared with: the baseline lever's, else the only
+    # one in the table (several other levers' blinds: none is chosen for them)
+    blinds = {motion: [v for (lv, m, mo), v in pooled.items() if m == "mean_plan" and mo == motion
+                       and lv == baseline]
+              or [v for (lv, m, mo), v in pooled.items() if m == "mean_plan" and mo == motion]
+              for motion, _ in ROWS}
     rows = []
     for (lever, model, motion), (k, n, per_seed, seeds, ids, commits, fails, source) in sorted(
             pooled.items()):
@@ -728,6 +734,10 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
             row.update(diff_vs_baseline=k / n - kb / nb, diff_low=lo, diff_high=hi,
                        p_above_baseline=pa, p_below_baseline=pb,
                        vs_baseline=_verdict(pa, pb, baseline))
+        if model not in REFERENCES and len(blinds.get(motion, [])) == 1:
+            kb, nb = blinds[motion][0][0], blinds[motion][0][1]
+            pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
+            row.update(p_above_blind=pa, p_below_blind=pb, vs_blind=_verdict(pa, pb, "blind"))
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -979,6 +989,10 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
             (f"{r.vs_baseline} ({r.diff_vs_baseline:+.0%}, [{r.diff_low:+.0%}, "
              f"{r.diff_high:+.0%}])") if isinstance(getattr(r, "vs_baseline", None), str)
             else EMPTY for r in frame.itertuples()],
+        "vs the blind": [
+            (f"{r.vs_blind} (p {_p_text(min(r.p_above_blind, r.p_below_blind))})")
+            if isinstance(getattr(r, "vs_blind", None), str) else EMPTY
+            for r in frame.itertuples()],
         "failures (pooled)": frame["failures"].replace("", EMPTY),
     }).set_index("lever")
     jumps = {rid: loss_jump([(m.timestamp, m.step, m.value)
@@ -1011,8 +1025,10 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           f"Generated {stamp} by `dava-report --levers` from the runs tagged `dava.lever` "
           f"(`tracking.lever=NAME`). Counts per seed and pooled; against the `{baseline}` "
           "lever of the same model: the difference of the pooled rates with its 95% Newcombe "
-          f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise. A lever "
-          "is taken only when it holds over three seeds.", "",
+          f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise; against "
+          "the blind reference (`mean_plan`, of that lever, else the table's only one) the same "
+          "test, with the smaller one-sided p. A lever is taken only when it holds over three "
+          "seeds.", "",
           _md_table(table), "",
           *([f"`(record)`: not this store's runs; the counts, run ids and commits of an "
              f"earlier lever table ({', '.join(sorted(set(frame.loc[from_record, 'source'])))}"
