@@ -416,10 +416,11 @@ def test_provenance_names_training_commits_and_counts_only_recorded_values() -> 
     assert "- **Warning: the table mixes 2 datasets.**" in report.provenance_lines(mixed, none)
 
 
-def _lever_runs(client, experiment: str, counts: dict[tuple[str, int], tuple[int, ...]]) -> None:
-    """Finished Active+Layered runs on the selection layouts, one per (lever, seed)."""
+def _lever_runs(client, experiment: str, counts: dict[tuple[str, int], tuple[int, ...]],
+                model: str = "active_layered") -> None:
+    """Finished runs of ``model`` on the selection layouts, one per (lever, seed)."""
     for (lever, seed), ks in counts.items():
-        cell = cells.open_cell(client, experiment, model="active_layered", seed=seed,
+        cell = cells.open_cell(client, experiment, model=model, seed=seed,
                                cfg={"lever": lever},
                                extra_tags={tr.TAG_LAYOUT_SET: "selection", tr.TAG_LEVER: lever})
         tr.log_metrics(client, cell.run_id, tr.success_metrics(
@@ -435,21 +436,26 @@ def test_a_lever_is_compared_with_a_recorded_baseline(tracking_uri: str, tmp_pat
     out = tmp_path / "reports"
     _lever_runs(client, "old", {("fp32", 0): (20, 10, 5), ("fp32", 1): (10, 12, 5),
                                 ("other", 0): (1, 1, 1)})
+    _lever_runs(client, "old", {("baseline", 0): (12, 12, 12)}, model="mean_plan")
     assert report.main(["--experiment", "old", "--levers", "--out", str(out),
                         "--tracking-uri", tracking_uri]) == 0
     record = out / "old-levers" / "levers.csv"
     # a new store (here: another experiment) with the lever only, and its own 'other' runs
     _lever_runs(client, "new", {("faster", 0): (29, 11, 4), ("faster", 1): (28, 12, 6),
                                 ("other", 0): (2, 2, 2)})
+    _lever_runs(client, "new", {("blind", 0): (29, 29, 29)}, model="mean_plan")
     assert report.main(["--experiment", "new", "--levers", "--baseline", "fp32", "--out",
                         str(out), "--tracking-uri", tracking_uri, "--record", str(record),
-                        "--record-levers", "fp32", "other"]) == 0
+                        "--record-levers", "fp32", "other", "baseline"]) == 0
     frame = pd.read_csv(out / "new-levers-vs-fp32" / "levers.csv")
     base = frame[(frame.lever == "fp32") & (frame.motion == "picking")].iloc[0]
     assert (base["per_seed"], base["count"], base["source"]) == ("20/30 10/30", 30, str(record))
     assert len(base["run_ids"].split()) == 2
     lever = frame[(frame.lever == "faster") & (frame.motion == "picking")].iloc[0]
     assert lever["source"] == "store" and lever["vs_baseline"] == "above fp32"  # 57/60 vs 30/60
+    # two blinds, neither the baseline lever's: this store's (29/30) is the one compared with,
+    # not the record's (12/30)
+    assert lever["vs_blind"] == "≈ blind"
     assert frame[(frame.lever == "faster") & (frame.motion == "dragging")].iloc[0][
         "vs_baseline"] == "≈ fp32"  # 23/60 against 22/60
     other = frame[(frame.lever == "other") & (frame.motion == "picking")].iloc[0]

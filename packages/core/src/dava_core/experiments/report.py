@@ -712,12 +712,13 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
         pooled[(r.lever, r.model, r.motion)] = (
             int(r.count), int(r.trials), str(r.per_seed).split(), str(r.seeds).split(),
             str(r.run_ids).split(), str(r.commits).split(), str(r.failures), r.source)
-    # the blind reference every row is also compared with: the baseline lever's, else the only
-    # one in the table (several other levers' blinds: none is chosen for them)
-    blinds = {motion: [v for (lv, m, mo), v in pooled.items() if m == "mean_plan" and mo == motion
-                       and lv == baseline]
-              or [v for (lv, m, mo), v in pooled.items() if m == "mean_plan" and mo == motion]
-              for motion, _ in ROWS}
+    # the blind reference every row is also compared with: the baseline lever's, else the
+    # store's only one, else the table's only one (several, none of them the baseline's: none)
+    def blind_of(motion: str) -> list[tuple]:
+        refs = {lv: v for (lv, m, mo), v in pooled.items() if m == "mean_plan" and mo == motion}
+        store = [v for v in refs.values() if v[-1] == "store"]
+        return [refs[baseline]] if baseline in refs else (store if store else list(refs.values()))
+    blinds = {motion: blind_of(motion) for motion, _ in ROWS}
     rows = []
     for (lever, model, motion), (k, n, per_seed, seeds, ids, commits, fails, source) in sorted(
             pooled.items()):
@@ -1026,9 +1027,9 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           f"(`tracking.lever=NAME`). Counts per seed and pooled; against the `{baseline}` "
           "lever of the same model: the difference of the pooled rates with its 95% Newcombe "
           f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise; against "
-          "the blind reference (`mean_plan`, of that lever, else the table's only one) the same "
-          "test, with the smaller one-sided p. A lever is taken only when it holds over three "
-          "seeds.", "",
+          "the blind reference (`mean_plan`: the baseline lever's, else this store's only one, "
+          "else the table's only one) the same test, with the smaller one-sided p. A lever is "
+          "taken only when it holds over three seeds.", "",
           _md_table(table), "",
           *([f"`(record)`: not this store's runs; the counts, run ids and commits of an "
              f"earlier lever table ({', '.join(sorted(set(frame.loc[from_record, 'source'])))}"
