@@ -24,6 +24,7 @@ import dava_baselines  # noqa: F401  (registers the baselines)
 import dava_core.models.family  # noqa: F401  (registers the four variants)
 import lightning as L
 import torch
+from dava_core.experiments.app_logging import tidy_library_logging
 from dava_core.experiments.pipeline import fit_from_config
 from dava_core.experiments.tune.trial_config import compose
 
@@ -68,6 +69,7 @@ def main() -> None:
     settings = {name: o for name, o in SETTINGS.items()
                 if not o or args.only.lower() in name.lower()}
     torch.set_num_threads(args.threads)
+    tidy_library_logging()  # no cloud-logger advert or pytree warning between the rows
     print(f"{args.model}, quick preset, {args.threads} torch thread(s), one epoch each")
     print(f"{'setting':28s} {'batches':>7s} {'B x T':>7s} {'s/epoch':>8s} {'s/update':>8s}")
     for name, overrides in settings.items():
