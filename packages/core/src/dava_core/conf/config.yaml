@@ -19,7 +19,7 @@ defaults:
   - optional recipe@_global_: ${experiment}/${model}
 
 seed: 0
-preset: ???          # set by the experiment preset (smoke | quick | paper)
+preset: ???          # set by the experiment preset (smoke | quick | quick32 | cpu | paper)
 sweep_name: null     # tag of the MLflow run; sweeps/*.yaml set it
 torch_threads: null  # null: torch's default; sweeps divide the CPUs among parallel jobs
 
