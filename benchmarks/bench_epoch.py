@@ -42,6 +42,8 @@ SETTINGS: dict[str, list[str]] = {
                                      "data.image_width=32"],
     "  images 32x32, strides 2,2,1": ["data.name=quick32", "data.image_height=32",
                                       "data.image_width=32", "model.strides=[2,2,1]"],
+    # the preset that packs the above for every model (each at its own strides)
+    "  preset quick32 (32x32)": ["experiment=quick32"],
 }
 # One epoch of training only: no validation epoch, success curve or probes.
 ONE_EPOCH = ["trainer.max_epochs=1", "trainer.val_every_n_epochs=2",
@@ -74,8 +76,9 @@ def main() -> None:
     print(f"{'setting':28s} {'batches':>7s} {'B x T':>7s} {'s/epoch':>8s} {'s/update':>8s}")
     for name, overrides in settings.items():
         with tempfile.TemporaryDirectory() as tmp:
-            cfg = compose(["experiment=quick", f"model={args.model}", *ONE_EPOCH, *overrides],
-                          Path(tmp))
+            preset = [o for o in overrides if o.startswith("experiment=")] or ["experiment=quick"]
+            rest = [o for o in overrides if not o.startswith("experiment=")]
+            cfg = compose([*preset, f"model={args.model}", *ONE_EPOCH, *rest], Path(tmp))
             if not Path(cfg.data.path).exists():
                 sys.exit(f"bench_epoch: no dataset at {cfg.data.path}; run `make collect` first")
             timer = EpochTimer()

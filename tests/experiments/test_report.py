@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import subprocess
 from pathlib import Path
 
 import pandas as pd
@@ -468,6 +469,20 @@ def test_a_lever_is_compared_with_a_recorded_baseline(tracking_uri: str, tmp_pat
     assert set(again[again.lever == "fp32"]["source"]) == {str(record)}
     assert set(again[again.lever == "faster"]["source"]) == {
         str(out / "new-levers-vs-fp32" / "levers.csv")}
+    # a record git tracks unchanged is named with the commit that wrote it
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    tracked = repo / "levers.csv"
+    tracked.write_text(record.read_text())
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-C", str(repo)]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "levers.csv"], check=True)
+    subprocess.run([*git, "commit", "-qm", "record"], check=True)
+    head = subprocess.run([*git, "log", "-1", "--format=%h"], check=True, capture_output=True,
+                          text=True).stdout.strip()
+    assert set(report.read_records([tracked], ["fp32"])["source"]) == {f"{tracked}@{head}"}
+    tracked.write_text(tracked.read_text() + "\n")  # changed since: the path only
+    assert set(report.read_records([tracked], ["fp32"])["source"]) == {str(tracked)}
     capsys.readouterr()
     bad = tmp_path / "bad.csv"
     bad.write_text("a,b\n1,2\n")

@@ -19,6 +19,7 @@ import dataclasses
 import datetime as dt
 import math
 import statistics
+import subprocess
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -747,10 +748,28 @@ RECORD_COLUMNS = ("lever", "model", "motion", "seeds", "per_seed", "count", "tri
                   "failures", "run_ids", "commits")
 
 
+def record_source(path: Path) -> str:
+    """``path``, with ``@<commit>`` (the last commit that wrote it) when git tracks it unchanged:
+    a table that replaces its own record still names the version its rows came from."""
+    try:
+        cwd = path.resolve().parent
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", path.name], cwd=cwd,
+                               capture_output=True, text=True, timeout=10)
+        last = subprocess.run(["git", "log", "-1", "--format=%h", "--", path.name], cwd=cwd,
+                              capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return str(path)
+    commit = last.stdout.strip()
+    if dirty.returncode or last.returncode or dirty.stdout.strip() or not commit:
+        return str(path)
+    return f"{path}@{commit}"
+
+
 def read_records(paths: Sequence[str | Path], levers: Sequence[str]) -> pd.DataFrame:
     """The rows of ``levers`` from earlier lever tables (``levers.csv`` files that
-    ``dava-report --levers`` wrote), with their path as ``source``: a store that is gone
-    (another machine, a lost ``mlruns/``) still gives the counts a lever is compared with.
+    ``dava-report --levers`` wrote), with their path as ``source`` (:func:`record_source`): a
+    store that is gone (another machine, a lost ``mlruns/``) still gives the counts a lever is
+    compared with.
     A record's rows that were themselves taken from a record keep their first source.
     ``ReportError`` for a missing or foreign file or a lever none of them holds."""
     frames = []
@@ -770,7 +789,8 @@ def read_records(paths: Sequence[str | Path], levers: Sequence[str]) -> pd.DataF
         frame = frame[frame["lever"].astype(str).isin(levers)].copy()
         frame["failures"] = frame["failures"].fillna("")
         first = frame["source"] if "source" in frame else pd.Series("store", index=frame.index)
-        frame["source"] = [str(path) if str(v) in ("store", "nan") else str(v) for v in first]
+        here = record_source(path)
+        frame["source"] = [here if str(v) in ("store", "nan") else str(v) for v in first]
         frames.append(frame[[*RECORD_COLUMNS, "source"]])
     found = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
         columns=[*RECORD_COLUMNS, "source"])
