@@ -80,7 +80,9 @@ def main() -> None:
             rest = [o for o in overrides if not o.startswith("experiment=")]
             cfg = compose([*preset, f"model={args.model}", *ONE_EPOCH, *rest], Path(tmp))
             if not Path(cfg.data.path).exists():
-                sys.exit(f"bench_epoch: no dataset at {cfg.data.path}; run `make collect` first")
+                sys.exit(f"bench_epoch: no dataset at {cfg.data.path}; run `make collect` first"
+                         " (the 32x32 rows: dava-collect --out data/quick32.h5 --image-size 32 "
+                         "--jitter 0.03 --demos-per-layout 2 --seed 1)")
             timer = EpochTimer()
             _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[timer])
             # the shapes the epoch trained on: the same collate, tail hold included

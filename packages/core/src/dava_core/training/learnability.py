@@ -174,10 +174,10 @@ def task_frame_check(model_name: str, steps: int = 200, lr: float = 3e-3,
     gen = torch.Generator().manual_seed(seed)
     train_img, train_uv = task_frames(n_train, seed=10_000 + seed, size=size)
     test_img, test_uv = task_frames(n_test, seed=20_000 + seed, size=size)
-    size = list(train_img.shape[1:3])
+    image_size = list(train_img.shape[1:3])
     module = build_module(model_name, joint_dim=2, model=model, loss=loss, lr=lr,
                           normalizer={"joint_min": [0.0, 0.0], "joint_max": [1.0, 1.0],
-                                      "joint_range": [0.0, 1.0]}, image_size=size,
+                                      "joint_range": [0.0, 1.0]}, image_size=image_size,
                           frame_gain=frame_gain)
     if frame_gain > 0:
         module.fit_frame_mean(train_img.double().mean(0).div(255).permute(2, 0, 1).float())
