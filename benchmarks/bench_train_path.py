@@ -15,6 +15,10 @@ validation every epoch, no success curve or probes):
 * ``tbptt``: today's path with truncated BPTT (``trainer.tbptt_steps``, ``--tbptt-steps``,
   dava_core.data.windows): every batch cut into windows, one update each, the recurrent state
   carried across. The same frames per epoch, more updates: "s to loss" is the figure to read.
+* ``quick32``: today's path on the preset ``quick32``: the same demonstrations rendered at
+  32x32 (``data/quick32.h5``), the attention family's FCNs at strides 2, 2, 1. The validation
+  joint loss is over the same joints, so "s to loss" against a 64x64 path is the issue's
+  "same validation loss in less CPU time".
 
 "s to loss": training seconds (validation excluded) until a path's validation joint loss first
 comes within 1% of the reference path's final one (the first of ``--paths``, ``before`` by
@@ -22,8 +26,10 @@ default) (other rounding cannot be expected to hit it
 exactly); ``-`` when it never does within the epochs.
 
 Usage: .venv/bin/python benchmarks/bench_train_path.py [--models active_layered ...]
-       [--epochs 3] [--threads 1] [--paths before "no fill" today tbptt] [--tbptt-steps 44]
-       (data/quick.h5 first: `make collect`)
+       [--epochs 3] [--threads 1] [--paths before "no fill" today tbptt quick32]
+       [--tbptt-steps 44]
+       (data/quick.h5 first: `make collect`; quick32's data/quick32.h5: `dava-collect --out
+       data/quick32.h5 --image-size 32 --jitter 0.03 --demos-per-layout 2 --seed 1`)
 """
 
 from __future__ import annotations
@@ -47,7 +53,7 @@ from dava_core.experiments.tune.trial_config import compose
 from dava_core.models.encoder import conv_layout
 from dava_core.models.registry import table_models
 
-PATHS = ("before", "no fill", "today", "tbptt")
+PATHS = ("before", "no fill", "today", "tbptt", "quick32")
 
 
 class EpochClock(L.Callback):
@@ -80,7 +86,7 @@ def training_path(path: str):
         if path == "before":  # keep torch's fill: fit_model's wrapper made a no-op
             stack.enter_context(mock.patch.object(train_mod, "no_uninitialised_fill",
                                                   contextlib.nullcontext))
-        stack.enter_context(conv_layout(path in ("today", "tbptt")))
+        stack.enter_context(conv_layout(path in ("today", "tbptt", "quick32")))
         yield
 
 
@@ -88,11 +94,14 @@ def run(name: str, path: str, epochs: int, tbptt_steps: int
         ) -> tuple[EpochClock, int, dict[str, torch.Tensor]]:
     with tempfile.TemporaryDirectory() as tmp:
         windows = [f"trainer.tbptt_steps={tbptt_steps}"] if path == "tbptt" else []
-        cfg = compose(["experiment=quick", f"model={name}", f"trainer.max_epochs={epochs}",
+        preset = "quick32" if path == "quick32" else "quick"
+        cfg = compose([f"experiment={preset}", f"model={name}", f"trainer.max_epochs={epochs}",
                        "trainer.val_every_n_epochs=1", "eval.curve_every_n_epochs=0",
                        "eval.attention_probe_every_n_epochs=0", *windows], Path(tmp))
         if not Path(cfg.data.path).exists():
-            sys.exit(f"bench_train_path: no dataset at {cfg.data.path}; run `make collect`")
+            how = ("dava-collect --out data/quick32.h5 --image-size 32 --jitter 0.03 "
+                   "--demos-per-layout 2 --seed 1" if preset == "quick32" else "make collect")
+            sys.exit(f"bench_train_path: no dataset at {cfg.data.path}; run `{how}`")
         clock = EpochClock()
         with training_path(path):
             _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[clock])
@@ -121,8 +130,8 @@ def main() -> None:
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     tidy_library_logging()
-    print(f"quick preset, {a.epochs} epochs per path, {a.threads} torch thread(s), "
-          f"{torch.backends.cpu.get_cpu_capability()}")
+    print(f"quick preset (quick32: its 32x32 twin), {a.epochs} epochs per path, "
+          f"{a.threads} torch thread(s), {torch.backends.cpu.get_cpu_capability()}")
     for name in a.models:
         results = {p: run(name, p, a.epochs, a.tbptt_steps) for p in a.paths}
         ref = a.paths[0]

@@ -231,6 +231,33 @@ params:
     _, (run,) = _runs(_client(), "roll")
     assert run.data.metrics["success/picking/trials"] == 1
     assert run.data.metrics["objective"] == pytest.approx(trial.value)
+    # a rollout objective chooses, so it is measured on the selection layouts, never the test ones
+    assert run.data.tags["dava.layout_set"] == "selection"
+
+
+def test_rollout_objective_on_the_test_layouts_is_refused_before_any_trial(
+        home: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = tmp_path / "tune_on_test.yaml"
+    spec.write_text("""
+study: on_test
+n_trials: 1
+direction: maximize
+objective: success/picking/rate
+overrides: [experiment=smoke, "eval.motions=[picking]", eval.layout_set=test]
+params:
+  trainer.lr: {type: float, low: 1.0e-4, high: 1.0e-2, log: true}
+""")
+    msg = _error([str(spec)], capsys)
+    assert "eval.layout_set=test" in msg and "selection" in msg
+    assert not (home / "optuna").exists()
+    # a loss objective chooses nothing by rollouts: its config keeps the layout set it is given
+    loss = tune.load_spec(str(tune.tune_path("smoke")))
+    assert tune.study_overrides(loss, ["seed=1"]) == [*loss.overrides, "seed=1"]
+    given = tune.study_overrides(tune.load_spec(str(spec)), [])
+    assert "eval.layout_set=test" in given and "eval.layout_set=selection" not in given
+    plain = tmp_path / "tune_plain.yaml"
+    plain.write_text(spec.read_text().replace(", eval.layout_set=test", ""))
+    assert tune.study_overrides(tune.load_spec(str(plain)), [])[0] == "eval.layout_set=selection"
 
 
 def test_failing_trials_stop_the_process_and_do_not_count(

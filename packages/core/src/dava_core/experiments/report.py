@@ -24,6 +24,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import pandas as pd
 from mlflow.tracking import MlflowClient
@@ -669,6 +670,20 @@ def with_baseline_runs(runs: pd.DataFrame, run_ids: Sequence[str], baseline: str
     return pd.concat([keep, picked.assign(lever=baseline)], ignore_index=True)
 
 
+class LeverCell(NamedTuple):
+    """One (lever, model, motion) of the lever table before its comparisons: the pooled count
+    of ``trials``, one entry per seed in ``per_seed``/``seeds``/``run_ids``, and where it came
+    from (``store``, or a record's ``path@commit``)."""
+    count: int
+    trials: int
+    per_seed: list[str]
+    seeds: list[str]
+    run_ids: list[str]
+    commits: list[str]
+    failures: str
+    source: str
+
+
 def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
                 baseline: str = "baseline", records: pd.DataFrame | None = None
                 ) -> pd.DataFrame:
@@ -685,7 +700,7 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
     ok = ok[[_has_success(r) for _, r in ok.iterrows()]] if len(ok) else ok
     ok = ok.sort_values("start_time", ascending=False).drop_duplicates(
         ["lever", "model", "seed"])
-    pooled: dict[tuple[str, str, str], tuple[int, int, list[str], list[str]]] = {}
+    pooled: dict[tuple[str, str, str], LeverCell] = {}
     for (lever, model), sub in ok.groupby(["lever", "model"]):
         sub = sub.sort_values("seed")
         for motion, _ in ROWS:
@@ -701,7 +716,7 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
                 # as in Table I (build_cells): a reference replays the same trials at every
                 # seed, so its seeds are one measurement, not three
                 has, ks, ns = has.iloc[:1], ks[:1], ns[:1]
-            pooled[(str(lever), str(model), motion)] = (
+            pooled[(str(lever), str(model), motion)] = LeverCell(
                 sum(ks), sum(ns), [f"{k}/{n}" for k, n in zip(ks, ns, strict=True)],
                 [_seed_label(r) for _, r in has.iterrows()], list(has["run_id"]),
                 sorted({str(c) for c in has["commit"] if str(c)}), _failures(has, motion),
@@ -710,34 +725,34 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
     for r in (records.itertuples() if records is not None else ()):
         if (r.lever, r.model) in live:  # the store's own runs of a lever win over a record
             continue
-        pooled[(r.lever, r.model, r.motion)] = (
+        pooled[(r.lever, r.model, r.motion)] = LeverCell(
             int(r.count), int(r.trials), str(r.per_seed).split(), str(r.seeds).split(),
             str(r.run_ids).split(), str(r.commits).split(), str(r.failures), r.source)
     # the blind reference every row is also compared with: the baseline lever's, else the
     # store's only one, else the table's only one (several, none of them the baseline's: none)
-    def blind_of(motion: str) -> list[tuple]:
+    def blind_of(motion: str) -> list[LeverCell]:
         refs = {lv: v for (lv, m, mo), v in pooled.items() if m == "mean_plan" and mo == motion}
-        store = [v for v in refs.values() if v[-1] == "store"]
+        store = [v for v in refs.values() if v.source == "store"]
         return [refs[baseline]] if baseline in refs else (store if store else list(refs.values()))
     blinds = {motion: blind_of(motion) for motion, _ in ROWS}
     rows = []
-    for (lever, model, motion), (k, n, per_seed, seeds, ids, commits, fails, source) in sorted(
-            pooled.items()):
+    for (lever, model, motion), cell in sorted(pooled.items()):
+        k, n = cell.count, cell.trials
         row: dict[str, object] = dict(lever=lever, model=model, motion=motion,
-                                      seeds=" ".join(seeds), per_seed=" ".join(per_seed),
-                                      count=k, trials=n, rate=k / n, failures=fails,
-                                      run_ids=" ".join(ids), commits=" ".join(commits),
-                                      source=source)
+                                      seeds=" ".join(cell.seeds), per_seed=" ".join(cell.per_seed),
+                                      count=k, trials=n, rate=k / n, failures=cell.failures,
+                                      run_ids=" ".join(cell.run_ids),
+                                      commits=" ".join(cell.commits), source=cell.source)
         base = pooled.get((baseline, model, motion))
         if base is not None and lever != baseline:
-            kb, nb = base[0], base[1]
+            kb, nb = base.count, base.trials
             lo, hi = newcombe_interval(k, n, kb, nb)
             pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
             row.update(diff_vs_baseline=k / n - kb / nb, diff_low=lo, diff_high=hi,
                        p_above_baseline=pa, p_below_baseline=pb,
                        vs_baseline=_verdict(pa, pb, baseline))
         if model not in REFERENCES and len(blinds.get(motion, [])) == 1:
-            kb, nb = blinds[motion][0][0], blinds[motion][0][1]
+            kb, nb = blinds[motion][0].count, blinds[motion][0].trials
             pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
             row.update(p_above_blind=pa, p_below_blind=pb, vs_blind=_verdict(pa, pb, "blind"))
         rows.append(row)

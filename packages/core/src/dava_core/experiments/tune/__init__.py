@@ -97,7 +97,7 @@ from .spec import (
 )
 from .storage import BudgetStorage, default_storage, open_storage, safe_url
 from .study import Tuner, best_trial
-from .trial_config import compose, merge_overrides, preflight
+from .trial_config import compose, merge_overrides, preflight, study_overrides
 
 __all__ = [
     "ATTR_EPOCHS", "ATTR_PARENT", "ATTR_RUN", "ATTR_SPEC", "ATTR_WORKER", "ATTR_WORKERS",
@@ -106,5 +106,5 @@ __all__ = [
     "BudgetReached", "BudgetStorage", "ParamSpec", "PruningCallback", "TuneError", "TuneSpec",
     "Tuner", "best_trial", "check_spec", "compose", "default_storage", "load_spec", "main",
     "make_pruner", "make_sampler", "merge_overrides", "open_storage", "parse_args", "preflight",
-    "rollout_objective", "run", "safe_url", "tune_path", "write_report",
+    "rollout_objective", "run", "safe_url", "study_overrides", "tune_path", "write_report",
 ]

@@ -21,7 +21,7 @@ from .report import write_report
 from .spec import PROG, TuneError, check_spec, load_spec
 from .storage import default_storage, open_storage, safe_url
 from .study import Tuner, best_trial
-from .trial_config import compose, merge_overrides
+from .trial_config import compose, study_overrides
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -68,7 +68,7 @@ def run(argv: Sequence[str] | None = None) -> int:
             study = optuna.load_study(study_name=spec.study, storage=storage)
         except KeyError:
             raise TuneError(f"no study {spec.study!r} in {safe_url(url)}") from None
-        base = compose(merge_overrides(spec.overrides, args.overrides),
+        base = compose(study_overrides(spec, args.overrides),
                        tr.repo_root() / "outputs" / "tune" / spec.study)
         files = write_report(study, Path(base.paths.reports_dir) / spec.study, spec, url)
         print(f"{PROG}: report at {files['md']}", file=sys.stderr)

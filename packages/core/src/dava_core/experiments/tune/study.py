@@ -44,7 +44,7 @@ from .spec import (
     make_sampler,
 )
 from .storage import default_storage, open_storage, safe_url
-from .trial_config import compose, merge_overrides, preflight
+from .trial_config import compose, preflight, study_overrides
 
 
 class Tuner:
@@ -137,7 +137,7 @@ class Tuner:
         spec = self.spec
         out = self.out_root / f"trial-{trial.number:04d}"
         tuned = self.trial_overrides(trial)
-        cfg = compose(merge_overrides(spec.overrides, self.extra, tuned), out)
+        cfg = compose(study_overrides(spec, self.extra, tuned), out)
         dc.validate(cfg)
         dc.resolve_runtime(cfg)
         if cfg.torch_threads:
@@ -150,6 +150,7 @@ class Tuner:
                                            tr.TAG_MODEL: str(cfg.model.name),
                                            tr.TAG_SEED: str(cfg.seed),
                                            tr.TAG_PRESET: str(cfg.preset),
+                                           tr.TAG_LAYOUT_SET: str(cfg.eval.layout_set),
                                            tr.TAG_CONFIG_HASH: tr.config_hash(cfg),
                                            "optuna.params": json.dumps(trial.params)})
         run_id = run.info.run_id

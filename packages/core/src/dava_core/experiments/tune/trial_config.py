@@ -27,6 +27,19 @@ def merge_overrides(*lists: Sequence[str]) -> list[str]:
     return list(out.values())
 
 
+# A rollout objective chooses, so it is measured where every choice is made: the selection
+# layouts (docs/evaluation.md). The test layouts are for the committed tables only.
+SELECTION = "eval.layout_set=selection"
+
+
+def study_overrides(spec: TuneSpec, *lists: Sequence[str]) -> list[str]:
+    """The overrides of a trial: the tune file's, then ``lists`` (the command line's, the
+    suggested values), a later one replacing an earlier one of the same key; a rollout
+    objective starts from ``eval.layout_set=selection``."""
+    first = [SELECTION] if spec.rollout_objective else []
+    return merge_overrides(first, spec.overrides, *lists)
+
+
 def compose(overrides: Sequence[str], output_dir: Path) -> Any:
     """Compose ``config`` with ``overrides`` as ``dava-train`` would, with
     ``${hydra:runtime.output_dir}`` = ``output_dir``; returns the resolved config without
@@ -62,7 +75,7 @@ def preflight(spec: TuneSpec, extra: Sequence[str], out: Path, check_dataset: bo
     """Before any trial: every tuned key exists and every bound / choice gives a valid config
     (:func:`dava_core.experiments.config.validate`, the dataset too unless ``check_dataset`` is
     false). Returns the base config."""
-    base_overrides = merge_overrides(spec.overrides, extra)
+    base_overrides = study_overrides(spec, extra)
     base = compose(base_overrides, out)
     what = f"the base config ({spec.path.name} overrides + command line)"
     _validate(base, what, check_dataset=False)
@@ -79,6 +92,11 @@ def preflight(spec: TuneSpec, extra: Sequence[str], out: Path, check_dataset: bo
             _validate(cfg, f"params.{p.key}: {o}", check_dataset=False)
     if check_dataset:
         _validate(base, what)  # the dataset last: a wrong key is named even without data
+    if spec.rollout_objective and base.eval.layouts is None and base.eval.layout_set == "test":
+        raise TuneError(f"objective {spec.objective} on eval.layout_set=test: the test layouts "
+                        "are for the committed tables only, a search chooses on the selection "
+                        "layouts (docs/evaluation.md); drop eval.layout_set=test from the tune "
+                        "file's overrides and the command line")
     if spec.rollout_objective and spec.objective != SUCCESS_RATE:
         motion = spec.objective.split("/")[1]
         if motion not in base.eval.motions:
