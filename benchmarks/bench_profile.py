@@ -12,7 +12,10 @@ last table amortises them at the preset's periods (validation and probe every 10
 curve every 50) into seconds per epoch.
 
 Usage: .venv/bin/python benchmarks/bench_profile.py [--models active_layered vanilla_fcn ...]
-       [--threads 1]      (data/quick.h5 first: `make collect`)
+       [--threads 1] [--preset quick|quick32]
+       (data/quick.h5 first: `make collect`; quick32, the same on 32x32 frames, reads
+       data/quick32.h5: `dava-collect --out data/quick32.h5 --image-size 32 --jitter 0.03
+       --demos-per-layout 2 --seed 1`)
 """
 
 from __future__ import annotations
@@ -78,16 +81,19 @@ def _timed(fn) -> float:
     return time.perf_counter() - t0
 
 
-def profile_model(name: str) -> None:
+def profile_model(name: str, preset_name: str = "quick") -> None:
     from dava_core.analysis.attention_targets import AttentionProbeCallback
     from dava_core.evaluation.success_curve import SuccessCurveCallback
     from dava_core.training.precision import resolve_precision
 
     with tempfile.TemporaryDirectory() as tmp:
-        preset = compose(["experiment=quick", f"model={name}"], Path(tmp))  # the periods
-        cfg = compose(["experiment=quick", f"model={name}", *ONE_EPOCH], Path(tmp))
+        exp = f"experiment={preset_name}"
+        preset = compose([exp, f"model={name}"], Path(tmp))  # the periods
+        cfg = compose([exp, f"model={name}", *ONE_EPOCH], Path(tmp))
         if not Path(cfg.data.path).exists():
-            sys.exit(f"bench_profile: no dataset at {cfg.data.path}; run `make collect` first")
+            how = ("dava-collect --out data/quick32.h5 --image-size 32 --jitter 0.03 "
+                   "--demos-per-layout 2 --seed 1" if preset_name == "quick32" else "make collect")
+            sys.exit(f"bench_profile: no dataset at {cfg.data.path}; run `{how}` first")
         prof = EpochProfiler()
         _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[prof])
         module, dm = trainer.lightning_module, trainer.datamodule
@@ -130,11 +136,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="+", default=["active_layered"])
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--preset", choices=("quick", "quick32"), default="quick",
+                    help="quick32: the same recipe on 32x32 frames (the attention family at "
+                         "strides 2, 2, 1)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    print(f"quick preset, {a.threads} torch thread(s)")
+    print(f"{a.preset} preset, {a.threads} torch thread(s)")
     for name in a.models:
-        profile_model(name)
+        profile_model(name, a.preset)
 
 
 if __name__ == "__main__":
