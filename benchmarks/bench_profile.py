@@ -31,6 +31,7 @@ import dava_baselines  # noqa: F401  (registers the baselines)
 import dava_core.models.family  # noqa: F401  (registers the four variants)
 import lightning as L
 import torch
+from dava_core.experiments.app_logging import tidy_library_logging
 from dava_core.experiments.pipeline import collection_seed, fit_from_config
 from dava_core.experiments.tune.trial_config import compose
 from torch.profiler import ProfilerActivity, profile
@@ -38,9 +39,17 @@ from torch.profiler import ProfilerActivity, profile
 ONE_EPOCH = ["trainer.max_epochs=1", "trainer.val_every_n_epochs=2",
              "eval.curve_every_n_epochs=0", "eval.attention_probe_every_n_epochs=0"]
 # operator name fragments -> group (first match wins)
+# Ranges that torch.profiler records around Python code, not operators: their self time is the
+# Python between the operators they contain. Lightning runs the whole training step (forward,
+# loss, backward) inside the optimiser's step as a closure, so the "Optimizer.step#Adam.step"
+# range's self time is the step's Python overhead, not Adam's arithmetic (Adam.step alone takes
+# 3-6 ms an update for these models on one thread, 0.6-0.8 ms with fused=True).
+RANGES = ("#", "[pl]", "[lightningmodule]", "[strategy]", "[callback]", "[trainingepochloop]",
+          "[_trainingepochloop]", "[closure]", "profilerstep")
 GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Python between operators (profiler ranges)", RANGES),
     ("convolutions", ("conv",)),
-    ("optimiser (Adam)", ("adam", "_foreach", "optimizer")),
+    ("optimiser (Adam's operators)", ("adam", "_foreach")),
     ("matrix products (LSTM, attention, MLP)", ("addmm", "mm", "bmm", "matmul", "linear",
                                                 "lstm", "einsum")),
     ("softmax", ("softmax",)),
@@ -62,17 +71,16 @@ class EpochProfiler(L.Callback):
         self.prof.__exit__(None, None, None)
 
 
-def grouped(prof: profile) -> tuple[dict[str, float], list[tuple[str, float]]]:
-    """Self CPU seconds per group of operators, and the largest operators of "the rest"."""
+def grouped(prof: profile) -> tuple[dict[str, float], dict[str, list[tuple[str, float]]]]:
+    """Self CPU seconds per group of operators, and each group's largest entries."""
     out: dict[str, float] = defaultdict(float)
-    rest: list[tuple[str, float]] = []
+    members: dict[str, list[tuple[str, float]]] = defaultdict(list)
     for evt in prof.key_averages():
         name = evt.key.lower()
         group = next((g for g, keys in GROUPS if any(k in name for k in keys)), "the rest")
         out[group] += evt.self_cpu_time_total / 1e6
-        if group == "the rest":
-            rest.append((evt.key, evt.self_cpu_time_total / 1e6))
-    return dict(out), sorted(rest, key=lambda kv: -kv[1])[:6]
+        members[group].append((evt.key, evt.self_cpu_time_total / 1e6))
+    return dict(out), {g: sorted(v, key=lambda kv: -kv[1])[:6] for g, v in members.items()}
 
 
 def _timed(fn) -> float:
@@ -97,13 +105,15 @@ def profile_model(name: str, preset_name: str = "quick") -> None:
         prof = EpochProfiler()
         _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[prof])
         module, dm = trainer.lightning_module, trainer.datamodule
-        groups, rest = grouped(prof.prof)
+        groups, largest = grouped(prof.prof)
         total = sum(groups.values())
         print(f"\n{name}: training epoch {prof.seconds:.1f} s wall, {total:.1f} s self CPU "
               f"({resolve_precision(str(cfg.trainer.precision), str(cfg.trainer.accelerator))})")
         for g, sec in sorted(groups.items(), key=lambda kv: -kv[1]):
             print(f"  {g:42s} {sec:7.2f} s  {100 * sec / total:5.1f}%")
-        print("  the rest, largest: " + ", ".join(f"{k} {v:.2f} s" for k, v in rest))
+        for g in ("the rest", GROUPS[0][0]):
+            print(f"  {g}, largest: " + ", ".join(f"{k} {v:.2f} s"
+                                                   for k, v in largest.get(g, [])[:4]))
         e = preset.eval
         curve = SuccessCurveCallback(1, int(e.curve_trials_per_motion), list(e.motions),
                                      collection_seed=collection_seed(cfg),
@@ -141,6 +151,7 @@ def main() -> None:
                          "strides 2, 2, 1)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
+    tidy_library_logging()
     print(f"{a.preset} preset, {a.threads} torch thread(s)")
     for name in a.models:
         profile_model(name, a.preset)
