@@ -29,7 +29,7 @@ help:
 	@echo "  analysis     Table II, the LSTM-state PCA and the generalisation tests of the last table"
 	@echo "  test         the fast tier of the tests (a few minutes; skips those marked slow)"
 	@echo "  test-full    every test (what CI runs; under 20 minutes on 2 cores)"
-	@echo "  collect      the quick dataset (data/quick.h5)"
+	@echo "  collect      the quick and quick32 datasets (data/quick.h5, data/quick32.h5)"
 	@echo "  bench        every benchmark script under benchmarks/ (prints figures)"
 	@echo "  ui, tune-ui  the MLflow UI, the Optuna dashboard"
 	@echo "  lint         ruff over packages, tests and benchmarks"
@@ -53,17 +53,19 @@ DATA := data/tooluse.h5
 # seed 0's draw puts one distant bottle 1 cm beyond the distant range, where the drag fails.
 QUICK_COLLECT = --jitter 0.03 --demos-per-layout 2 --seed 1
 
-# Table I: collect (kept when up to date), the sweep (six models + the expert, one seed; cells
+# Table I: collect (kept when up to date), the sweep (six models + the expert and the blind
+# reference, one seed, preset quick32 since 2026-12-24: the committed table's; cells
 # with a FINISHED run are skipped, killed ones resumed: re-run `make table` after an
 # interruption), then the report, which is written even when a job failed (failed runs are
 # listed as excluded); the sweep's exit status is kept. `make table TABLE_PRESET=smoke`: the
 # whole chain on a tiny dataset in about a minute (numbers meaningless).
 # `make table TABLE_OVERRIDES=tracking.skip_finished=false` retrains every cell at the current
 # commit (the report then uses the newest FINISHED run per cell: a table of one commit).
-TABLE_PRESET ?= quick
+TABLE_PRESET ?= quick32
 TABLE_OVERRIDES ?=
-# `make table SEEDS=0,1,2`: the three seeds a committed table needs (3-4 hours on 2 AMX cores,
-# about 7 on 2 AVX2-only cores in fp32)
+# `make table SEEDS=0,1,2`: the three seeds a committed table needs (quick32: about 2.6 hours
+# on 2 cores with TABLE_OVERRIDES="hydra.launcher.n_jobs=3 torch_threads=1", 2026-12-24;
+# quick: 7-9 hours)
 SEEDS ?= 0
 TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
 COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --image-size 32
@@ -140,10 +142,11 @@ analysis: install
 	run=$$($(BIN)/python -c "from dava_core.experiments.pca_cli import newest_run; print(newest_run('$(TABLE_EXPERIMENT)'))") || exit $$?; \
 	$(BIN)/dava-pca --run-id $$run --out "$$home/reports/$(TABLE_EXPERIMENT)/lstm_pca.png"
 
-# The default presets' dataset (quick, cpu); `dava-collect --out data/tooluse.h5` is the paper's
-# 12 demonstrations per motion (experiment=paper).
+# The presets' datasets (quick and cpu: data/quick.h5; quick32: the same demonstrations at 32x32);
+# `dava-collect --out data/tooluse.h5` is the paper's 12 demonstrations per motion (experiment=paper).
 collect: install
 	$(BIN)/dava-collect --out data/quick.h5 $(QUICK_COLLECT)
+	$(BIN)/dava-collect --out data/quick32.h5 $(QUICK_COLLECT) --image-size 32
 
 # The fast tier: everything but the tests marked slow (training runs, sweeps, studies, the
 # full expert protocol). test-full is the whole suite. Both in two worker processes, and both

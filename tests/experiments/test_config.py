@@ -45,13 +45,14 @@ def test_paper_preset_has_the_papers_settings(tmp_path: Path) -> None:
 
 
 def test_quick_and_cpu_train_on_the_quick_dataset(tmp_path: Path) -> None:
-    # `make collect` / `make table` write data/quick.h5 (24 demonstrations per motion); the paper
-    # preset keeps the paper's 12 in data/tooluse.h5; quick and cpu take the picking episodes
-    # three times per epoch
+    # `make collect` writes data/quick.h5 (24 demonstrations per motion) and data/quick32.h5 (the
+    # same at 32x32, `make table`'s); the paper preset keeps the paper's 12 in data/tooluse.h5;
+    # quick, quick32 and cpu take the picking episodes three times per epoch
     for preset, name, picking in (("quick", "quick", 3), ("cpu", "quick", 3),
-                                  ("paper", "tooluse", 1)):
+                                  ("quick32", "quick32", 3), ("paper", "tooluse", 1)):
         cfg = _compose("config", [f"experiment={preset}"], tmp_path)
         assert cfg.data.name == name and cfg.data.path.endswith(f"data/{name}.h5")
+        assert cfg.data.image_height == cfg.data.image_width == (32 if name == "quick32" else 64)
         assert dict(cfg.data.motion_repeat) == {"picking": picking, "dragging": 1,
                                                 "consecutive": 1}
 
