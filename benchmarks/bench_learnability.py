@@ -15,6 +15,7 @@ model at its quick-recipe settings on raw frames and on frames centred at the re
 Usage: .venv/bin/python benchmarks/bench_learnability.py [--steps 200] [--blob 4] [--threads 1]
        [--size 64] [--models active_layered,fcn_attention]   (128x128 frames: --size 128 --blob 8)
        .venv/bin/python benchmarks/bench_learnability.py --task [--models ...] [--size 32]
+           [--experiment quick32] [--set 'model.strides=[2,1,1]']
 """
 
 from __future__ import annotations
@@ -36,29 +37,34 @@ FAMILY = ("active_layered", "active_single", "passive_layered", "passive_single"
 PAPER_PRINTED = {"attention_temperature": None, "query_init_std": 0.0}
 
 
-def recipe_settings(name: str) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(model, loss) keys of the quick recipe for a model: ``dava-train experiment=quick
-    model=<name>`` composed by Hydra, so the figures are those of what the table trains."""
+def recipe_settings(name: str, experiment: str = "quick",
+                    overrides: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(model, loss) keys of a preset's recipe for a model: ``dava-train
+    experiment=<experiment> model=<name> <overrides>`` composed by Hydra, so the figures are
+    those of what the table trains."""
     with tempfile.TemporaryDirectory() as out:
-        cfg = compose(["experiment=quick", f"model={name}"], Path(out))
+        cfg = compose([f"experiment={experiment}", f"model={name}", *overrides], Path(out))
     return module_kwargs(cfg.model)
 
 
-def recipe_frame_gain() -> float:
+def recipe_frame_gain(experiment: str = "quick", overrides: tuple[str, ...] = ()) -> float:
     with tempfile.TemporaryDirectory() as out:
-        cfg = compose(["experiment=quick", "model=active_layered"], Path(out))
+        cfg = compose([f"experiment={experiment}", "model=active_layered", *overrides],
+                      Path(out))
     return float(cfg.data.frame_gain)
 
 
-def task_table(steps: int, only: set[str], size: int = 64) -> None:
-    gain = recipe_frame_gain()
+def task_table(steps: int, only: set[str], size: int = 64, experiment: str = "quick",
+               overrides: tuple[str, ...] = ()) -> None:
+    gain = recipe_frame_gain(experiment, overrides)
+    settings = " ".join((f"experiment={experiment}", *overrides))
     print(f"task-frame check: {steps} Adam steps (lr 3e-3), batch 8 x T 8, the bottle's image "
-          f"position from the first {size}x{size} frame (quick-recipe model settings)")
+          f"position from the first {size}x{size} frame (model settings of: {settings})")
     print(f"{'model':<18} {'frames':<22} {'pos_err':>8} {'guess':>6} {'head_dist':>9} {'s':>6}")
     for name in (*FAMILY, "fcn_attention", "vanilla_fcn"):
         if only and name not in only:
             continue
-        model, loss = recipe_settings(name)
+        model, loss = recipe_settings(name, experiment, overrides)
         for label, g in (("raw", 0.0), (f"centred x {gain:g}", gain)):
             t0 = time.perf_counter()
             r = task_frame_check(name, steps=steps, frame_gain=g, model=model, loss=loss,
@@ -87,13 +93,20 @@ def main() -> None:
     p.add_argument("--models", default="", help="comma-separated model names (default: all)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--task", action="store_true", help="the task-frame check instead")
+    p.add_argument("--experiment", default="quick",
+                   help="with --task: the preset whose model settings are checked")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="with --task: a Hydra override on top of the preset (repeatable), "
+                        "e.g. --set 'model.strides=[2,1,1]'")
     a = p.parse_args()
+    if (a.overrides or a.experiment != "quick") and not a.task:
+        p.error("--experiment and --set apply to the task-frame check: add --task")
     only, known = {m for m in a.models.split(",") if m}, {name for name, *_ in CASES}
     if only - known:
         p.error(f"unknown model(s) {sorted(only - known)}; known: {', '.join(sorted(known))}")
     torch.set_num_threads(a.threads)
     if a.task:
-        task_table(a.steps, only, a.size)
+        task_table(a.steps, only, a.size, a.experiment, tuple(a.overrides))
         return
     print(f"blob check: {a.steps} Adam steps (lr 3e-3), batch 8 x T 8, "
           f"{a.blob}x{a.blob}-pixel blob on {a.size}x{a.size} frames")
