@@ -145,8 +145,9 @@ analysis: install
 # The presets' datasets (quick and cpu: data/quick.h5; quick32: the same demonstrations at 32x32);
 # `dava-collect --out data/tooluse.h5` is the paper's 12 demonstrations per motion (experiment=paper).
 collect: install
-	$(BIN)/dava-collect --out data/quick.h5 $(QUICK_COLLECT)
-	$(BIN)/dava-collect --out data/quick32.h5 $(QUICK_COLLECT) --image-size 32
+	@home="$${DAVA_HOME:-$(CURDIR)}"; \
+	$(BIN)/dava-collect $(COLLECT_quick) || exit $$?; \
+	$(BIN)/dava-collect $(COLLECT_quick32)
 
 # The fast tier: everything but the tests marked slow (training runs, sweeps, studies, the
 # full expert protocol). test-full is the whole suite. Both in two worker processes, and both
@@ -161,9 +162,12 @@ test-full: install
 lint: install
 	$(BIN)/ruff check packages tests benchmarks
 
-# bench_epoch.py times epochs on the quick dataset: collected first if missing (about 40 s).
+# The benchmarks time epochs on the quick and quick32 datasets: collected first if missing
+# (about 40 s each).
 bench: install
-	@$(BIN)/dava-collect --out data/quick.h5 $(QUICK_COLLECT) --skip-existing --quiet || exit $$?; \
+	@home="$${DAVA_HOME:-$(CURDIR)}"; \
+	$(BIN)/dava-collect $(COLLECT_quick) --skip-existing --quiet || exit $$?; \
+	$(BIN)/dava-collect $(COLLECT_quick32) --skip-existing --quiet || exit $$?; \
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 # MLflow UI on the default backend (sqlite under the repo, or $DAVA_HOME); port: DAVA_UI_PORT.

@@ -37,7 +37,7 @@ SETTINGS: dict[str, list[str]] = {
     "  batch 10 instead of 5": ["data.batch_size=10"],
     "  batch 20 instead of 5": ["data.batch_size=20"],
     # A quarter of the pixels: the same demonstrations rendered at 32x32
-    # (`dava-collect --image-size 32 --out data/quick32.h5`, otherwise as `make collect`).
+    # (data/quick32.h5, written by `make collect`).
     "  images 32x32 instead of 64": ["data.name=quick32", "data.image_height=32",
                                      "data.image_width=32"],
     "  images 32x32, strides 2,2,1": ["data.name=quick32", "data.image_height=32",
@@ -81,8 +81,7 @@ def main() -> None:
             cfg = compose([*preset, f"model={args.model}", *ONE_EPOCH, *rest], Path(tmp))
             if not Path(cfg.data.path).exists():
                 sys.exit(f"bench_epoch: no dataset at {cfg.data.path}; run `make collect` first"
-                         " (the 32x32 rows: dava-collect --out data/quick32.h5 --image-size 32 "
-                         "--jitter 0.03 --demos-per-layout 2 --seed 1)")
+                         " (it writes data/quick.h5 and the 32x32 rows' data/quick32.h5)")
             timer = EpochTimer()
             _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[timer])
             # the shapes the epoch trained on: the same collate, tail hold included

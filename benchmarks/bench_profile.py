@@ -13,9 +13,8 @@ curve every 50) into seconds per epoch.
 
 Usage: .venv/bin/python benchmarks/bench_profile.py [--models active_layered vanilla_fcn ...]
        [--threads 1] [--preset quick|quick32]
-       (data/quick.h5 first: `make collect`; quick32, the same on 32x32 frames, reads
-       data/quick32.h5: `dava-collect --out data/quick32.h5 --image-size 32 --jitter 0.03
-       --demos-per-layout 2 --seed 1`)
+       (the datasets first: `make collect` writes data/quick.h5 and quick32's data/quick32.h5,
+       the same demonstrations at 32x32)
 """
 
 from __future__ import annotations
@@ -99,9 +98,8 @@ def profile_model(name: str, preset_name: str = "quick") -> None:
         preset = compose([exp, f"model={name}"], Path(tmp))  # the periods
         cfg = compose([exp, f"model={name}", *ONE_EPOCH], Path(tmp))
         if not Path(cfg.data.path).exists():
-            how = ("dava-collect --out data/quick32.h5 --image-size 32 --jitter 0.03 "
-                   "--demos-per-layout 2 --seed 1" if preset_name == "quick32" else "make collect")
-            sys.exit(f"bench_profile: no dataset at {cfg.data.path}; run `{how}` first")
+            sys.exit(f"bench_profile: no dataset at {cfg.data.path}; run `make collect` first "
+                     "(it writes data/quick.h5 and data/quick32.h5)")
         prof = EpochProfiler()
         _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[prof])
         module, dm = trainer.lightning_module, trainer.datamodule

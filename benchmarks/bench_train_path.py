@@ -28,8 +28,7 @@ exactly); ``-`` when it never does within the epochs.
 Usage: .venv/bin/python benchmarks/bench_train_path.py [--models active_layered ...]
        [--epochs 3] [--threads 1] [--paths before "no fill" today tbptt quick32]
        [--tbptt-steps 44]
-       (data/quick.h5 first: `make collect`; quick32's data/quick32.h5: `dava-collect --out
-       data/quick32.h5 --image-size 32 --jitter 0.03 --demos-per-layout 2 --seed 1`)
+       (the datasets first: `make collect` writes data/quick.h5 and quick32's data/quick32.h5)
 """
 
 from __future__ import annotations
@@ -99,9 +98,8 @@ def run(name: str, path: str, epochs: int, tbptt_steps: int
                        "trainer.val_every_n_epochs=1", "eval.curve_every_n_epochs=0",
                        "eval.attention_probe_every_n_epochs=0", *windows], Path(tmp))
         if not Path(cfg.data.path).exists():
-            how = ("dava-collect --out data/quick32.h5 --image-size 32 --jitter 0.03 "
-                   "--demos-per-layout 2 --seed 1" if preset == "quick32" else "make collect")
-            sys.exit(f"bench_train_path: no dataset at {cfg.data.path}; run `{how}`")
+            sys.exit(f"bench_train_path: no dataset at {cfg.data.path}; run `make collect` "
+                     "(it writes data/quick.h5 and data/quick32.h5)")
         clock = EpochClock()
         with training_path(path):
             _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[clock])

@@ -111,6 +111,28 @@ def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
     dc.validate(cfg, check_dataset=False)
 
 
+LEVERS = sorted(p.stem for p in (dc.sweeps_dir() / "lever").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("lever", LEVERS)
+def test_every_lever_file_composes_tags_its_runs_and_changes_the_recipe(lever: str,
+                                                                         tmp_path: Path) -> None:
+    base = ["experiment=quick32", "model=active_layered"]
+    plain = _compose("table1", base, tmp_path, sweeps=True)
+    cfg = _compose("table1", [*base, f"+lever={lever}"], tmp_path, sweeps=True)
+    assert plain.tracking.lever is None and cfg.tracking.lever  # every lever run is tagged
+
+    def recipe(c: DictConfig) -> dict:
+        return {k: OmegaConf.to_container(c[k]) for k in ("data", "model", "trainer")}
+
+    assert recipe(cfg) != recipe(plain), f"lever {lever} changes nothing"
+    dc.validate(cfg, check_dataset=False)
+
+
+def test_the_lever_group_is_not_empty() -> None:
+    assert {"tail_skip_drag", "restart_check", "attention_target"} <= set(LEVERS)
+
+
 @pytest.mark.parametrize("model", [m for m in dc.known_models() if m not in dc.REFERENCES])
 def test_model_config_flows_straight_into_build_module(model: str, tmp_path: Path) -> None:
     """The yaml keys are the modules' own field names: every key reaches the module."""
