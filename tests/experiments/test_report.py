@@ -391,6 +391,13 @@ def test_lever_table_says_where_successes_fall_against_the_blind(tracking_uri: s
     assert "## Where they succeed, against the blind" in md
     assert "| seeing | Active+Layered | picking | 0/3 | 7/7 |" in md
 
+    # the store's only blind, tagged as its own lever, serves a table against another baseline
+    assert report.main(["--experiment", "ov", "--levers", "--baseline", "seeing",
+                        "--out", str(out), "--tracking-uri", tracking_uri]) == 0
+    ov2 = pd.read_csv(out / "ov-levers-vs-seeing" / "blind_overlap.csv")
+    pick2 = ov2[ov2.motion == "picking"].set_index("lever")
+    assert pick2.loc["seeing", ["on_solved", "on_failed"]].tolist() == [0, 7]
+
 
 def _used(*rows: dict) -> pd.DataFrame:
     base = {"model": "active_layered", "seed": 0, "run_id": "r", "config_hash": "h",

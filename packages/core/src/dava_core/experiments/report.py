@@ -886,16 +886,21 @@ def run_trials(client: MlflowClient, run_id: str, cache: dict[str, pd.DataFrame 
 def blind_overlap_table(client: MlflowClient, frame: pd.DataFrame, baseline: str = "baseline"
                         ) -> tuple[pd.DataFrame, str]:
     """Per (lever, model, motion) of the lever table: successes on the layouts the blind
-    reference of the ``baseline`` lever solves and on those it fails
-    (:mod:`dava_core.analysis.blind_overlap`), and a note on what was left out."""
+    reference solves and on those it fails (:mod:`dava_core.analysis.blind_overlap`), and a
+    note on what was left out. The reference is the one the verdict column uses: the
+    ``baseline`` lever's blind, else the store's only one."""
     from dava_core.analysis.blind_overlap import overlap_frame
 
     cache: dict[str, pd.DataFrame | None] = {}
     if "source" in frame:  # a record's runs are not in this store: no trials to read
         frame = frame[frame["source"] == "store"]
-    ref = frame[(frame["lever"] == baseline) & (frame["model"] == "mean_plan")]
+    blinds = frame[frame["model"] == "mean_plan"]
+    ref = blinds[blinds["lever"] == baseline]
+    if ref.empty and blinds["lever"].nunique() == 1:
+        ref = blinds
     if ref.empty:
-        return pd.DataFrame(), f"no blind reference (`mean_plan`) in the `{baseline}` lever"
+        return pd.DataFrame(), (f"no blind reference (`mean_plan`) in the `{baseline}` lever, "
+                                "and not exactly one in the store")
     reference = run_trials(client, str(ref["run_ids"].iloc[0]).split()[0], cache)
     if reference is None:
         return pd.DataFrame(), "the blind reference's run has no trials.csv"
