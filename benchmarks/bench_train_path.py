@@ -19,6 +19,12 @@ validation every epoch, no success curve or probes):
   32x32 (``data/quick32.h5``), the attention family's FCNs at strides 2, 2, 1. The validation
   joint loss is over the same joints, so "s to loss" against a 64x64 path is the issue's
   "same validation loss in less CPU time".
+* ``quick32 compiled``: ``quick32`` with the attention family's per-step cell (query, attention,
+  LSTM update: ``VisuomotorAttentionModel._attend_and_update``, called once per step of the
+  120-step loop) compiled by ``torch.compile`` (inductor, C++ on CPU, static shapes). The
+  compile happens in the first epoch and is counted in its seconds; other rounding, so the
+  validation losses are printed side by side. Models without that cell (the baselines) run
+  uncompiled on this path.
 
 "s to loss": training seconds (validation excluded) until a path's validation joint loss first
 comes within 1% of the reference path's final one (the first of ``--paths``, ``before`` by
@@ -26,7 +32,8 @@ default) (other rounding cannot be expected to hit it
 exactly); ``-`` when it never does within the epochs.
 
 Usage: .venv/bin/python benchmarks/bench_train_path.py [--models active_layered ...]
-       [--epochs 3] [--threads 1] [--paths before "no fill" today tbptt quick32]
+       [--epochs 3] [--threads 1] [--paths before "no fill" today tbptt quick32
+       "quick32 compiled"]
        [--tbptt-steps 44]
        (the datasets first: `make collect` writes data/quick.h5 and quick32's data/quick32.h5)
 """
@@ -50,9 +57,10 @@ from dava_core.experiments.app_logging import tidy_library_logging
 from dava_core.experiments.pipeline import fit_from_config
 from dava_core.experiments.tune.trial_config import compose
 from dava_core.models.encoder import conv_layout
+from dava_core.models.model import VisuomotorAttentionModel
 from dava_core.models.registry import table_models
 
-PATHS = ("before", "no fill", "today", "tbptt", "quick32")
+PATHS = ("before", "no fill", "today", "tbptt", "quick32", "quick32 compiled")
 
 
 class EpochClock(L.Callback):
@@ -85,7 +93,13 @@ def training_path(path: str):
         if path == "before":  # keep torch's fill: fit_model's wrapper made a no-op
             stack.enter_context(mock.patch.object(train_mod, "no_uninitialised_fill",
                                                   contextlib.nullcontext))
-        stack.enter_context(conv_layout(path in ("today", "tbptt", "quick32")))
+        stack.enter_context(conv_layout(path in ("today", "tbptt", "quick32",
+                                                 "quick32 compiled")))
+        if path == "quick32 compiled":
+            cell = VisuomotorAttentionModel._attend_and_update
+            stack.enter_context(mock.patch.object(VisuomotorAttentionModel, "_attend_and_update",
+                                                  torch.compile(cell, dynamic=False)))
+            stack.callback(torch._dynamo.reset)  # no compiled code left for the next path
         yield
 
 
@@ -93,7 +107,7 @@ def run(name: str, path: str, epochs: int, tbptt_steps: int
         ) -> tuple[EpochClock, int, dict[str, torch.Tensor]]:
     with tempfile.TemporaryDirectory() as tmp:
         windows = [f"trainer.tbptt_steps={tbptt_steps}"] if path == "tbptt" else []
-        preset = "quick32" if path == "quick32" else "quick"
+        preset = "quick32" if path.startswith("quick32") else "quick"
         cfg = compose([f"experiment={preset}", f"model={name}", f"trainer.max_epochs={epochs}",
                        "trainer.val_every_n_epochs=1", "eval.curve_every_n_epochs=0",
                        "eval.attention_probe_every_n_epochs=0", *windows], Path(tmp))
@@ -140,7 +154,7 @@ def main() -> None:
         print(f"\n{name}: {ref} makes {steps} updates; target validation joint loss "
               f"{target:.3e}, {ref}'s last ('final loss': a path's last one relative to it); "
               f"tbptt: windows of {a.tbptt_steps} steps")
-        print(f"  {'path':8s} {'updates':>7s} {'updates/s':>9s} {'x ' + ref:>9s} "
+        print(f"  {'path':16s} {'updates':>7s} {'updates/s':>9s} {'x ' + ref:>9s} "
               f"{'s to loss':>9s} {'x ' + ref:>9s} {'same weights':>12s} {'final loss':>10s}  "
               "validation joint loss per epoch")
         for path, (clock, n, w) in results.items():
@@ -149,7 +163,7 @@ def main() -> None:
             same = all(torch.equal(w[k], base_w[k]) for k in base_w)
             speed = f"{base_to / to:9.2f}" if to and base_to else f"{'-':>9s}"
             rel = clock.val_loss[-1] / target - 1
-            print(f"  {path:8s} {n:7d} {ups:9.3f} {ups / base_ups:9.2f} "
+            print(f"  {path:16s} {n:7d} {ups:9.3f} {ups / base_ups:9.2f} "
                   f"{(f'{to:.0f}' if to else '-'):>9s} {speed} {str(same):>12s} {rel:+10.1e}  "
                   + " ".join(f"{v:.3e}" for v in clock.val_loss))
 
