@@ -2,8 +2,8 @@
 
 ::
 
-    dava-generalise --experiment table1-quick              # after `make table`, ~10 min
-    dava-generalise --experiment table1-quick --trials 20 --conditions tool:rake relocation
+    dava-generalise --experiment table1-quick32            # after `make table`; three seeds: ~30 min
+    dava-generalise --experiment table1-quick32 --trials 20 --conditions tool:rake relocation
 
 For every run the Table I report uses (newest FINISHED run per model and seed,
 :func:`dava_core.experiments.report.select_runs`; the expert and the blind reference

@@ -3,7 +3,7 @@
 
 ::
 
-    dava-pca --run-id <Active+Layered run> --out reports/table1-quick/lstm_pca.png
+    dava-pca --run-id <Active+Layered run> --out reports/table1-quick32/lstm_pca.png
     dava-pca --checkpoint last.ckpt --tools squeegee l_hook rake long_t --trials 5
 """
 

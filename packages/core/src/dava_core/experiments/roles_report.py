@@ -2,8 +2,8 @@
 
 ::
 
-    dava-roles --experiment table1-quick            # after `make table`
-    dava-roles --experiment table1-quick --data data/tooluse.h5 --radius 0.1 --trials 30
+    dava-roles --experiment table1-quick32          # after `make table`
+    dava-roles --experiment table1-quick32 --data data/quick32.h5 --radius 0.1 --trials 30
 
 For every run the Table I report uses (newest FINISHED run per model and seed,
 :func:`dava_core.experiments.report.select_runs`) whose model has attention coordinates (the
