@@ -23,8 +23,9 @@ validation every epoch, no success curve or probes):
   LSTM update: ``VisuomotorAttentionModel._attend_and_update``, called once per step of the
   120-step loop) compiled by ``torch.compile`` (inductor, C++ on CPU, static shapes). The
   compile happens in the first epoch and is counted in its seconds; other rounding, so the
-  validation losses are printed side by side. Models without that cell (the baselines) run
-  uncompiled on this path.
+  validation losses are printed side by side. Models that do not call that cell (the passive
+  variants, whose attention runs over all steps at once, and the baselines) run uncompiled on
+  this path.
 
 "s to loss": training seconds (validation excluded) until a path's validation joint loss first
 comes within 1% of the reference path's final one (the first of ``--paths``, ``before`` by
