@@ -111,6 +111,24 @@ def test_every_sweep_composes(sweep: str, preset: str, tmp_path: Path) -> None:
     dc.validate(cfg, check_dataset=False)
 
 
+@pytest.mark.parametrize("model", [m for m in dc.known_models() if m not in dc.REFERENCES])
+def test_quick32_target_is_quick32_plus_the_attention_target_where_a_model_has_heads(
+        model: str, tmp_path: Path) -> None:
+    plain = _compose("config", ["experiment=quick32", f"model={model}"], tmp_path)
+    target = _compose("config", ["experiment=quick32_target", f"model={model}"], tmp_path)
+    assert target.preset == "quick32_target" and target.data.name == "quick32"
+    for group in ("data", "trainer", "eval"):
+        assert OmegaConf.to_container(target[group]) == OmegaConf.to_container(plain[group])
+    a, b = OmegaConf.to_container(plain.model), OmegaConf.to_container(target.model)
+    changed = {k for k in a.keys() | b.keys() if a.get(k) != b.get(k)}
+    if model == "vanilla_fcn":  # no heads: nothing to pull
+        assert changed == set()
+    else:
+        assert changed == {"alpha_target", "target_heads"}
+        assert b["alpha_target"] == 1.0 and b["target_heads"] == ["object", "tool_handle"]
+    dc.validate(target, check_dataset=False)
+
+
 LEVERS = sorted(p.stem for p in (dc.sweeps_dir() / "lever").glob("*.yaml"))
 
 

@@ -64,7 +64,7 @@ def family_variant(name: str) -> tuple[str | None, str | None]:
     return (v.query, v.predictor) if v is not None else (None, None)
 
 
-PRESETS: tuple[str, ...] = ("smoke", "quick", "quick32", "cpu", "paper")
+PRESETS: tuple[str, ...] = ("smoke", "quick", "quick32", "quick32_target", "cpu", "paper")
 
 
 class ConfigError(ValueError):

@@ -2,7 +2,7 @@
 
 ::
 
-    dava-generalise --experiment table1-quick32            # after `make table`; three seeds: ~30 min
+    dava-generalise --experiment table1-quick32   # after `make table`; three seeds: ~30 min
     dava-generalise --experiment table1-quick32 --trials 20 --conditions tool:rake relocation
 
 For every run the Table I report uses (newest FINISHED run per model and seed,
