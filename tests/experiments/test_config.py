@@ -282,7 +282,8 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     ("trainer.lr=0", "trainer.lr must be > 0, got 0"),
     ("trainer.attention_lr_scale=0", "trainer.attention_lr_scale must be > 0, got 0"),
     ("model.query=passive", "model 'active_layered' needs query=active predictor=layered"),
-    ("preset=huge", "unknown preset 'huge'; valid presets: smoke, quick, quick32, quick32_target, cpu, paper"),
+    ("preset=huge",
+     "unknown preset 'huge'; valid presets: smoke, quick, quick32, quick32_target, cpu, paper"),
     ("eval.motions=[picking,pushing]", "eval.motions has unknown motion(s) ['pushing']"),
     ("data.path=/nonexistent/tooluse.h5", "dataset file /nonexistent/tooluse.h5 does not exist"),
     # the augment amounts are AugmentConfig's own checks, named as the Hydra keys
