@@ -1,8 +1,5 @@
-# quick32's recipe for this model with heads 0 and 1 pulled onto the bottle and the tool's
-# handle (experiment/quick32_target.yaml).
+# quick32's recipe for this model with the attention target (recipe/shared/attention_target.yaml).
 defaults:
   - /recipe/quick32/fcn_attention@_here_
+  - /recipe/shared/attention_target@_here_
   - _self_
-model:
-  alpha_target: 1.0
-  target_heads: [object, tool_handle]
