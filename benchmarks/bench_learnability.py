@@ -37,34 +37,33 @@ FAMILY = ("active_layered", "active_single", "passive_layered", "passive_single"
 PAPER_PRINTED = {"attention_temperature": None, "query_init_std": 0.0}
 
 
-def recipe_settings(name: str, experiment: str = "quick",
-                    overrides: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(model, loss) keys of a preset's recipe for a model: ``dava-train
-    experiment=<experiment> model=<name> <overrides>`` composed by Hydra, so the figures are
-    those of what the table trains."""
+def recipe(name: str, experiment: str = "quick", overrides: tuple[str, ...] = ()
+           ) -> tuple[dict[str, Any], dict[str, Any], float]:
+    """(model keys, loss keys, data.frame_gain) of a preset's recipe for a model: ``dava-train
+    experiment=<experiment> model=<name> <overrides>`` composed by Hydra once, so the figures
+    are those of what the table trains."""
     with tempfile.TemporaryDirectory() as out:
         cfg = compose([f"experiment={experiment}", f"model={name}", *overrides], Path(out))
-    return module_kwargs(cfg.model)
+    return (*module_kwargs(cfg.model), float(cfg.data.frame_gain))
 
 
-def recipe_frame_gain(experiment: str = "quick", overrides: tuple[str, ...] = ()) -> float:
-    with tempfile.TemporaryDirectory() as out:
-        cfg = compose([f"experiment={experiment}", "model=active_layered", *overrides],
-                      Path(out))
-    return float(cfg.data.frame_gain)
+def recipe_settings(name: str, experiment: str = "quick",
+                    overrides: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(model, loss) keys of :func:`recipe`."""
+    model, loss, _ = recipe(name, experiment, overrides)
+    return model, loss
 
 
 def task_table(steps: int, only: set[str], size: int = 64, experiment: str = "quick",
                overrides: tuple[str, ...] = ()) -> None:
-    gain = recipe_frame_gain(experiment, overrides)
     settings = " ".join((f"experiment={experiment}", *overrides))
     print(f"task-frame check: {steps} Adam steps (lr 3e-3), batch 8 x T 8, the bottle's image "
           f"position from the first {size}x{size} frame (model settings of: {settings})")
     print(f"{'model':<18} {'frames':<22} {'pos_err':>8} {'guess':>6} {'head_dist':>9} {'s':>6}")
-    for name in (*FAMILY, "fcn_attention", "vanilla_fcn"):
+    for name in MODELS:
         if only and name not in only:
             continue
-        model, loss = recipe_settings(name, experiment, overrides)
+        model, loss, gain = recipe(name, experiment, overrides)
         for label, g in (("raw", 0.0), (f"centred x {gain:g}", gain)):
             t0 = time.perf_counter()
             r = task_frame_check(name, steps=steps, frame_gain=g, model=model, loss=loss,
@@ -74,15 +73,22 @@ def task_table(steps: int, only: set[str], size: int = 64, experiment: str = "qu
                   f"{time.perf_counter() - t0:6.1f}", flush=True)
 
 
-# (model, settings label, model keys, loss keys)
-CASES: list[tuple[str, str, dict[str, Any] | None, dict[str, Any] | None]] = [
-    ("active_layered", "default", None, None),
-    ("active_layered", "paper-printed tau, zero queries", PAPER_PRINTED, None),
-    *[(n, "default", None, None) for n in FAMILY[1:]],
-    *[(n, "quick recipe", *recipe_settings(n)) for n in FAMILY],
-    ("fcn_attention", "default", None, None),
-    ("vanilla_fcn", "default", None, None),
-]
+MODELS = (*FAMILY, "fcn_attention", "vanilla_fcn")
+
+
+def blob_cases(only: set[str]) -> list[tuple[str, str, dict[str, Any] | None,
+                                            dict[str, Any] | None]]:
+    """(model, settings label, model keys, loss keys) of the blob check; the quick recipe's
+    keys are composed only for the models asked for."""
+    cases: list[tuple[str, str, dict[str, Any] | None, dict[str, Any] | None]] = [
+        ("active_layered", "default", None, None),
+        ("active_layered", "paper-printed tau, zero queries", PAPER_PRINTED, None),
+        *[(n, "default", None, None) for n in FAMILY[1:]],
+        *[(n, "quick recipe", *recipe_settings(n)) for n in FAMILY if not only or n in only],
+        ("fcn_attention", "default", None, None),
+        ("vanilla_fcn", "default", None, None),
+    ]
+    return [c for c in cases if not only or c[0] in only]
 
 
 def main() -> None:
@@ -101,7 +107,7 @@ def main() -> None:
     a = p.parse_args()
     if (a.overrides or a.experiment != "quick") and not a.task:
         p.error("--experiment and --set apply to the task-frame check: add --task")
-    only, known = {m for m in a.models.split(",") if m}, {name for name, *_ in CASES}
+    only, known = {m for m in a.models.split(",") if m}, set(MODELS)
     if only - known:
         p.error(f"unknown model(s) {sorted(only - known)}; known: {', '.join(sorted(known))}")
     torch.set_num_threads(a.threads)
@@ -112,9 +118,7 @@ def main() -> None:
           f"{a.blob}x{a.blob}-pixel blob on {a.size}x{a.size} frames")
     print(f"{'model':<18} {'settings':<34} {'pos_err':>8} {'head_dist':>9} {'spread':>7} "
           f"{'s':>6}")
-    for name, label, model, loss in CASES:
-        if only and name not in only:
-            continue
+    for name, label, model, loss in blob_cases(only):
         t0 = time.perf_counter()
         r = blob_check(name, steps=a.steps, blob=a.blob, model=model, loss=loss, size=a.size)
         hd = f"{r.head_dist:.3f}" if r.head_dist is not None else "-"
