@@ -89,3 +89,4 @@ def test_cli_writes_the_trials_and_the_summary(tiny_checkpoint: Path, tmp_path: 
     assert (frame["fresh_pick"].notna() ^ frame["skipped"].notna()).all()
     page = (out / "summary.md").read_text()
     assert "a fresh pick (reset state)" in page and "Consecutive in the loop: " in page
+    assert "Measured with the code of commit" in page  # a committed summary names its code

@@ -41,11 +41,12 @@ def trials_frame(res: PickAfterDrag) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def summary_markdown(res: PickAfterDrag, source: str, layout_set: str) -> str:
-    """The summary as a short markdown page."""
+def summary_markdown(res: PickAfterDrag, source: str, layout_set: str,
+                     provenance: str = "") -> str:
+    """The summary as a short markdown page; ``provenance``: a line naming the commits."""
     s = res.summary()
     n = int(s["scenes"])
-    lines = [f"# The pick after the drag: {source}", "",
+    lines = [f"# The pick after the drag: {source}", "", *([provenance, ""] if provenance else []),
              f"Layouts: `{layout_set}`. Consecutive in the loop: "
              f"{int(s['consecutive_success'])}/{int(s['consecutive_trials'])}; the bottle in the "
              f"close range by frame {PICK_START}: {int(s['dragged_by_pick_start'])}.", "",
@@ -66,6 +67,24 @@ def summary_markdown(res: PickAfterDrag, source: str, layout_set: str) -> str:
     lines += ["A fresh pick about as good as the pick in the loop, and both below the ordinary "
               "picking layouts, say the scene fails, not the state carried from the drag.", ""]
     return "\n".join(lines)
+
+
+def _provenance(run_id: str | None, tracking_uri: str | None) -> str:
+    """"Measured at <commit> (dirty?); the run trained at <commit>": what a committed summary
+    must name."""
+    from mlflow.exceptions import MlflowException
+
+    from dava_core.experiments import tracking as tr
+
+    commit, dirty = tr.git_state()
+    line = f"Measured with the code of commit `{commit[:12]}`{' (dirty tree)' if dirty else ''}"
+    if run_id:
+        try:
+            tags = tr.connect(tracking_uri).get_run(run_id).data.tags
+            line += f"; run `{run_id}` trained at `{tags.get(tr.TAG_GIT_COMMIT, '?')[:12]}`"
+        except (MlflowException, OSError):  # the checkpoint came from it: best effort now
+            line += f"; run `{run_id}`"
+    return line + "."
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -116,7 +135,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     a.out.mkdir(parents=True, exist_ok=True)
     trials_frame(res).to_csv(a.out / "trials.csv", index=False)
-    page = summary_markdown(res, a.run_id or str(a.checkpoint), a.layout_set)
+    page = summary_markdown(res, a.run_id or str(a.checkpoint), a.layout_set,
+                            _provenance(a.run_id, a.tracking_uri))
     (a.out / "summary.md").write_text(page)
     print(page)
     print(f"dava-pick-after-drag: wrote {a.out / 'trials.csv'} and {a.out / 'summary.md'}")
