@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 from dava_core.data.datamodule import (
+    PICK_HALF_START,
     AugmentConfig,
     Collate,
     DemoDataModule,
@@ -14,9 +15,10 @@ from dava_core.data.datamodule import (
     augment_batch,
     hold_images,
     later_anchors,
+    pick_after_drag_halves,
 )
 from dava_core.data.normalize import Normalizer
-from dava_sim.dataset import DatasetError
+from dava_sim.dataset import DatasetError, read_dataset
 from torch import Tensor
 
 
@@ -328,3 +330,39 @@ def test_bad_motion_repeat_is_refused_before_loading(repeat, message) -> None:
     with pytest.raises(ValueError) as err:
         DemoDataModule("/nonexistent.h5", motion_repeat=repeat)
     assert message in str(err.value)
+
+
+def test_pick_after_drag_copies_add_each_consecutive_pick_half_as_its_own_episode(
+        make_dataset) -> None:
+    # episodes 0 and 2 picking (70 frames), 1 consecutive (120), 3 consecutive (90)
+    path = make_dataset(lengths=(70, 120, 70, 90), motions=("picking", "consecutive"))
+    plain = DemoDataModule(path, shuffle=False)
+    plain.setup("fit")
+    dm = DemoDataModule(path, shuffle=False, pick_after_drag_copies=2)
+    dm.setup("fit")
+    start = PICK_HALF_START
+    assert start == 60  # the drag's 60 frames; the half begins at the neutral frame after them
+    lengths = [int(it["joint"].shape[0]) for it in dm.train_set.items]
+    assert lengths == [70, 120, 70, 90, 60, 60, 30, 30]  # the halves, each twice, after the rest
+    data = read_dataset(path)
+    cons = [ep for ep in data.splits["train"] if ep.motion == "consecutive"]
+    halves = pick_after_drag_halves(cons, copies=1)
+    for half, ep in zip(halves, cons, strict=True):
+        assert half.name == f"{ep.name}/pick" and half.motion == "consecutive"
+        assert np.array_equal(half.image, ep.image[start:])
+        assert np.array_equal(half.action, ep.action[start:])
+        assert np.array_equal(half.privileged["object_uv"], ep.privileged["object_uv"][start:])
+    # items are the halves' frames, scaled as every episode is; the scaling is the plain one
+    assert torch.equal(dm.train_set.items[4]["target"], plain.train_set.items[1]["target"][start:])
+    assert dm.normalizer.to_dict() == plain.normalizer.to_dict()
+    assert len(dm.val_set) == len(plain.val_set)  # validation untouched
+    assert dm.hparams["pick_after_drag_copies"] == 2
+
+
+def test_pick_after_drag_copies_refuses_bad_counts_and_short_episodes(make_dataset) -> None:
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="pick_after_drag_copies must be a whole number"):
+            DemoDataModule("/nonexistent.h5", pick_after_drag_copies=bad)
+    path = make_dataset(lengths=(12, 20), motions=("picking", "consecutive"))
+    with pytest.raises(DatasetError, match="has no pick after frame 60"):
+        DemoDataModule(path, pick_after_drag_copies=1).setup("fit")

@@ -133,6 +133,13 @@ def check_motion_repeat(repeat: Mapping[str, Any]) -> None:
             raise ValueError(f"motion_repeat.{motion} must be a whole number >= 1, got {k!r}")
 
 
+def check_pick_after_drag_copies(k: Any) -> None:
+    """A whole number >= 0 (``ValueError`` otherwise)."""
+    if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+        raise ValueError(f"pick_after_drag_copies must be a whole number >= 0 (0 = off), got "
+                         f"{k!r}")
+
+
 @dataclass
 class DataConfig:
     """The demonstration dataset and how batches are drawn from it."""
@@ -151,6 +158,10 @@ class DataConfig:
     # the target range of the per-joint min-max scaling of joints and commands
     joint_range: tuple[float, float] = (0.1, 0.9)
     motion_repeat: MotionRepeat = field(default_factory=MotionRepeat)
+    # k > 0: the pick half of every consecutive training episode (from its neutral frame after
+    # the drag) also taken k times per epoch as an episode of its own, started afresh
+    # (dava_core.data.datamodule.pick_after_drag_halves); 0: off
+    pick_after_drag_copies: int = 0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def __post_init__(self) -> None:
@@ -162,6 +173,7 @@ class DataConfig:
             raise ValueError(f"batch_size must be a whole number >= 1, got {self.batch_size!r}")
         if not self.num_workers >= 0:
             raise ValueError(f"num_workers must be >= 0, got {self.num_workers!r}")
+        check_pick_after_drag_copies(self.pick_after_drag_copies)
         if not float(self.frame_gain) >= 0:
             raise ValueError(f"frame_gain must be >= 0 (0 = frames as they are), got "
                              f"{self.frame_gain!r}")

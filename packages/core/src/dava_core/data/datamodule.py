@@ -33,12 +33,18 @@ import lightning as L
 import numpy as np
 import torch
 from dava_sim.dataset import Dataset, DatasetError, Episode, read_dataset
+from dava_sim.expert import EPISODE_LENGTH
 from dava_sim.layouts import MOTIONS
 from torch import Tensor
 from torch.utils.data import DataLoader, Sampler
 from torch.utils.data import Dataset as TorchDataset
 
-from dava_core.data.config import AugmentConfig, DataConfig, check_motion_repeat
+from dava_core.data.config import (
+    AugmentConfig,
+    DataConfig,
+    check_motion_repeat,
+    check_pick_after_drag_copies,
+)
 from dava_core.data.normalize import Normalizer
 from dava_core.data.plans import mean_plans
 from dava_core.data.windows import WindowedLoader, check_tbptt
@@ -46,6 +52,8 @@ from dava_core.data.windows import WindowedLoader, check_tbptt
 # The scene parts the simulator projects into every frame (privileged/<name>_uv), in the
 # order of the batch's ``target_uv`` axis K.
 UV_TARGETS: tuple[str, ...] = ("gripper_tip", "object", "tool_blade", "tool_handle")
+# A consecutive episode: the drag's frames 0..59, one neutral frame, then the pick.
+PICK_HALF_START = EPISODE_LENGTH["dragging"]
 
 
 def episode_uv(ep: Episode) -> np.ndarray | None:
@@ -293,6 +301,33 @@ def repeat_motions(episodes: Sequence[Episode], repeat: Mapping[str, int]) -> li
     return [ep for ep in episodes for _ in range(repeat.get(ep.motion, 1))]
 
 
+def pick_after_drag_halves(episodes: Sequence[Episode], copies: int = 1) -> list[Episode]:
+    """The pick half of every consecutive episode, ``copies`` times: its frames from the
+    neutral frame that follows the drag (frame :data:`PICK_HALF_START`) to its end, as an
+    episode of its own (``<name>/pick``; motion ``consecutive``, so the consecutive motion's
+    augmentation choices apply). Why: the pick after a drag fails in closed loop, and a fresh
+    pick in the scene a drag leaves (the tool lying beside the bottle) fails about as often
+    (``dava-pick-after-drag``); only these halves show that scene, 24 of them against 72
+    picking episodes per epoch. A half begins at the neutral pose, as every episode does."""
+    check_pick_after_drag_copies(copies)
+    out: list[Episode] = []
+    for ep in episodes:
+        if ep.motion != "consecutive" or copies == 0:
+            continue
+        s = PICK_HALF_START
+        if ep.length <= s + 1:
+            raise DatasetError(f"episode {ep.name!r}: a consecutive episode of {ep.length} "
+                               f"frames has no pick after frame {s}; re-create the dataset "
+                               "with `dava-collect`")
+        half = Episode(motion=ep.motion, image=ep.image[s:], joint=ep.joint[s:],
+                       action=ep.action[s:], phase=ep.phase[s:],
+                       privileged={k: v[s:] for k, v in ep.privileged.items()},
+                       layout=ep.layout, seed=ep.seed, success=ep.success,
+                       name=f"{ep.name}/pick")
+        out += [half] * copies
+    return out
+
+
 class DemoDataModule(L.LightningDataModule):
     """Train/val splits of one HDF5 dataset (``dava_sim.dataset`` schema).
 
@@ -307,6 +342,8 @@ class DemoDataModule(L.LightningDataModule):
             (:class:`LengthBucketSampler`), so short episodes are not padded to long ones.
         motion_repeat: ``{motion: k}``, each training episode of that motion taken k times per
             epoch (:func:`repeat_motions`); the normalisation is fitted on the episodes once.
+        pick_after_drag_copies: k > 0 adds the pick half of every consecutive training episode
+            k times as an episode of its own (:func:`pick_after_drag_halves`).
         tbptt_steps: > 0 cuts every training batch into windows of this many steps, one
             optimiser update each, the recurrent state carried across
             (:mod:`dava_core.data.windows`); needs ``bucket_by_length``. 0: whole sequences.
@@ -324,6 +361,7 @@ class DemoDataModule(L.LightningDataModule):
         bucket_by_length: bool = False,
         motion_repeat: Mapping[str, int] | None = None,
         tbptt_steps: int = 0,
+        pick_after_drag_copies: int = 0,
     ) -> None:
         super().__init__()
         check_tbptt(tbptt_steps, bool(bucket_by_length))
@@ -339,11 +377,14 @@ class DemoDataModule(L.LightningDataModule):
         self.bucket_by_length = bool(bucket_by_length)
         self.motion_repeat = dict(motion_repeat or {})
         repeat_motions([], self.motion_repeat)  # bad names or counts fail here, before loading
+        check_pick_after_drag_copies(pick_after_drag_copies)
+        self.pick_after_drag_copies = int(pick_after_drag_copies)
         self.save_hyperparameters({
             "path": str(self.path), "batch_size": self.batch_size,
             "joint_range": list(self.joint_range), "augment": asdict(self.augment),
             "num_workers": self.num_workers, "bucket_by_length": self.bucket_by_length,
             "motion_repeat": self.motion_repeat, "tbptt_steps": self.tbptt_steps,
+            "pick_after_drag_copies": self.pick_after_drag_copies,
         })
         self._data: Dataset | None = None
         self._normalizer: Normalizer | None = None
@@ -361,7 +402,7 @@ class DemoDataModule(L.LightningDataModule):
         return cls(c.path, batch_size=c.batch_size, joint_range=c.joint_range,
                    augment=c.augment, num_workers=c.num_workers, shuffle=shuffle,
                    bucket_by_length=c.bucket_by_length, motion_repeat=asdict(c.motion_repeat),
-                   tbptt_steps=tbptt_steps)
+                   tbptt_steps=tbptt_steps, pick_after_drag_copies=c.pick_after_drag_copies)
 
     # ------------------------------------------------------------------ loading
     def setup(self, stage: str | None = None) -> None:
@@ -380,8 +421,10 @@ class DemoDataModule(L.LightningDataModule):
         self._normalizer = Normalizer.fit(
             np.concatenate([a for ep in train for a in (ep.joint, ep.action)]), self.joint_range)
         neutral = self.neutral_index
-        self.train_set = EpisodeDataset(repeat_motions(train, self.motion_repeat),
-                                        self._normalizer, neutral)
+        self.train_set = EpisodeDataset(
+            repeat_motions(train, self.motion_repeat)
+            + pick_after_drag_halves(train, self.pick_after_drag_copies),
+            self._normalizer, neutral)
         self.val_set = EpisodeDataset(data.splits.get("val", []), self._normalizer, neutral)
 
     def _check_consistent(self, data: Dataset) -> None:

@@ -9,6 +9,7 @@ motion_repeat:         # each training episode of a motion k times per epoch (1 
   picking: 1
   dragging: 1
   consecutive: 1
+pick_after_drag_copies: 0  # k > 0: each consecutive episode's pick half also k times, started afresh
 bucket_by_length: true # batches of equal-length episodes: ~30% fewer recurrent steps per epoch
 frame_gain: 0.0        # > 0: model input = (frame - mean training frame) x gain (dava_core.models.frame)
 augment:               # training-time augmentation, 0 = off (dava_core.data.datamodule.AugmentConfig)
