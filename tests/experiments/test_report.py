@@ -505,3 +505,34 @@ def test_a_lever_is_compared_with_a_recorded_baseline(tracking_uri: str, tmp_pat
     assert report.main(["--experiment", "new", "--out", str(out), "--tracking-uri",
                         tracking_uri, "--record", str(record)]) == 2
     assert "give --levers too" in capsys.readouterr().err
+
+
+def test_a_re_evaluated_baseline_shows_the_training_of_the_run_it_evaluated(
+        tracking_uri: str, tmp_path: Path) -> None:
+    """A lever baseline made by `dava-eval --run-id X --track E --lever B` on the selection
+    layouts: its training row is X's (validation loss, fit minutes, threads, the epochs to the
+    baseline's loss from X's history), not dashes."""
+    client = tr.connect(tracking_uri)
+    fits = {}
+    for seed in (0, 1):  # the table's fits, on the test layouts, in another experiment
+        cell = cells.open_cell(client, "table", model="active_layered", seed=seed,
+                               cfg={"torch_threads": 1})
+        for step, loss in ((9, 4e-3), (19, 1e-3 * (seed + 1))):
+            tr.log_metrics(client, cell.run_id, {tr.VAL_LOSS_JOINT: loss}, step=step)
+        tr.log_metrics(client, cell.run_id, {"time/fit_s": 600.0})
+        cells.finish_run(client, cell.run_id)
+        fits[seed] = cell.run_id
+    for seed, source in fits.items():  # their re-evaluations on the selection layouts
+        cell = cells.open_cell(client, "lev2", model="active_layered", seed=seed, cfg={},
+                               extra_tags={tr.TAG_LAYOUT_SET: "selection",
+                                           tr.TAG_LEVER: "target", "dava.source_run": source})
+        tr.log_metrics(client, cell.run_id, tr.success_metrics(
+            {m: (10, 30) for m in tr.MOTIONS}))
+        cells.finish_run(client, cell.run_id)
+    out = tmp_path / "reports"
+    assert report.main(["--experiment", "lev2", "--levers", "--baseline", "target", "--out",
+                        str(out), "--tracking-uri", tracking_uri]) == 0
+    md = (out / "lev2-levers-vs-target" / "levers.md").read_text()
+    # the median last loss 1.5e-3: seed 0 reached it at epoch 20, seed 1 never
+    assert "| target | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 10 | 1 1 |" in md
+    assert "| 20 never |" in md

@@ -147,6 +147,7 @@ def load_runs(client: MlflowClient, experiment: str) -> pd.DataFrame:
                 "dirty": t.get(tr.TAG_GIT_DIRTY, "") == "true",
                 # an evaluation of another run's checkpoint: where that was trained
                 "source_commit": t.get(tr.TAG_SOURCE_COMMIT, ""),
+                "source_run": t.get(SOURCE_RUN_TAG, ""),
                 "error": t.get(tr.TAG_ERROR, ""),
                 # runs from before the tag existed were evaluated on the test layouts
                 "layout_set": t.get(tr.TAG_LAYOUT_SET, "test"),
@@ -981,6 +982,41 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame,
     return pd.DataFrame(rows)
 
 
+SOURCE_RUN_TAG = "dava.source_run"  # a re-evaluation's checkpoint run (dava-eval --track)
+TRAINING_COLUMNS = (tr.VAL_LOSS_JOINT, "time/fit_s", "torch_threads")
+
+
+def with_source_training(client: MlflowClient, runs: pd.DataFrame, run_ids: Sequence[str]
+                         ) -> tuple[pd.DataFrame, dict[str, str]]:
+    """``runs`` with the training figures (:data:`TRAINING_COLUMNS`) of every re-evaluation
+    among ``run_ids`` (a run with one ``dava.source_run`` and no validation loss of its own)
+    taken from the run whose checkpoint it evaluated, and ``{re-evaluation: source run}`` for
+    the histories. Why: a lever baseline re-evaluated on the selection layouts from a table's
+    fits is those fits; its row would otherwise say nothing of how they trained. A source run
+    that is gone leaves the row as it was (``-``)."""
+    from mlflow.exceptions import MlflowException
+
+    out = runs.copy()
+    trained_by: dict[str, str] = {}
+    for col in TRAINING_COLUMNS:
+        if col not in out:
+            out[col] = float("nan") if col != "torch_threads" else ""
+    for i, row in out[out["run_id"].isin(set(run_ids))].iterrows():
+        source = str(row.get("source_run", "") or "")
+        if not source or len(source.split()) != 1 or pd.notna(row[tr.VAL_LOSS_JOINT]):
+            continue  # not a re-evaluation, an ensemble's, or a run that trained itself
+        try:
+            src = client.get_run(source)
+        except MlflowException:
+            continue
+        trained_by[str(row["run_id"])] = source
+        for col in (tr.VAL_LOSS_JOINT, "time/fit_s"):
+            if col in src.data.metrics:
+                out.at[i, col] = src.data.metrics[col]
+        out.at[i, "torch_threads"] = src.data.params.get("torch_threads", "")
+    return out, trained_by
+
+
 def baseline_loss_targets(runs: pd.DataFrame, frame: pd.DataFrame, baseline: str
                           ) -> dict[str, float]:
     """Per model: the median last validation joint loss of the ``baseline`` lever's runs (the
@@ -1036,15 +1072,16 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
             for r in frame.itertuples()],
         "failures (pooled)": frame["failures"].replace("", EMPTY),
     }).set_index("lever")
+    runs, trained_by = with_source_training(client, runs, lever_run_ids(frame))
     jumps = {rid: loss_jump([(m.timestamp, m.step, m.value)
-                             for m in _history(client, rid, tr.TRAIN_LOSS)])
+                             for m in _history(client, trained_by.get(rid, rid), tr.TRAIN_LOSS)])
              for rid in lever_run_ids(frame)}
     targets = baseline_loss_targets(runs, frame, baseline)
     model_of = dict(zip(runs["run_id"], runs["model"], strict=True))
     to_target = {}
     for rid in lever_run_ids(frame):
         history = [(m.timestamp, m.step, m.value)
-                   for m in _history(client, rid, tr.VAL_LOSS_JOINT)]
+                   for m in _history(client, trained_by.get(rid, rid), tr.VAL_LOSS_JOINT)]
         if history and model_of.get(rid) in targets:
             to_target[rid] = epochs_to_loss(history, targets[model_of[rid]])
     training = lever_training_frame(runs, frame, jumps, to_target)
@@ -1075,7 +1112,8 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
              f"earlier lever table ({', '.join(sorted(set(frame.loc[from_record, 'source'])))}"
              "), given with `--record`. Their training is in that table.", ""]
             if from_record.any() else []),
-          "Training, per seed (`-`: a reference or a re-evaluation, which did not train). A "
+          "Training, per seed (`-`: a reference, which did not train; a re-evaluation of one "
+          "run's checkpoint shows that run's training). A "
           "fit at another thread count is another fit (docs/models.md): compare levers at the "
           "same one. The largest train-loss jump is the most an epoch's training loss rose "
           "above the lowest before it (x1.0: never; x10 or more: a spike, an update that went "
