@@ -129,6 +129,28 @@ def test_quick32_target_is_quick32_plus_the_attention_target_where_a_model_has_h
     dc.validate(target, check_dataset=False)
 
 
+@pytest.mark.parametrize("model", [m for m in dc.known_models() if m not in dc.REFERENCES])
+def test_quick32_target_e200_is_quick32_target_in_200_epochs(model: str, tmp_path: Path) -> None:
+    base = _compose("config", ["experiment=quick32_target", f"model={model}"], tmp_path)
+    long = _compose("config", ["experiment=quick32_target_e200", f"model={model}"], tmp_path)
+    assert long.preset == "quick32_target_e200" and long.trainer.max_epochs == 200
+    long.trainer.max_epochs = base.trainer.max_epochs
+    for group in ("data", "model", "trainer", "eval"):
+        assert OmegaConf.to_container(long[group]) == OmegaConf.to_container(base[group])
+    dc.validate(long, check_dataset=False)
+
+
+def test_quick32_target_e200_trains_what_lever_attention_target_e200_measured(
+        tmp_path: Path) -> None:
+    """The preset's Active+Layered is the lever's fit: the same data, model and trainer keys."""
+    preset = _compose("table1", ["experiment=quick32_target_e200", "model=active_layered"],
+                      tmp_path, sweeps=True)
+    lever = _compose("table1", ["experiment=quick32", "model=active_layered",
+                                "+lever=attention_target_e200"], tmp_path, sweeps=True)
+    for group in ("data", "model", "trainer"):
+        assert OmegaConf.to_container(preset[group]) == OmegaConf.to_container(lever[group])
+
+
 LEVERS = sorted(p.stem for p in (dc.sweeps_dir() / "lever").glob("*.yaml"))
 
 
@@ -283,7 +305,8 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     ("trainer.attention_lr_scale=0", "trainer.attention_lr_scale must be > 0, got 0"),
     ("model.query=passive", "model 'active_layered' needs query=active predictor=layered"),
     ("preset=huge",
-     "unknown preset 'huge'; valid presets: smoke, quick, quick32, quick32_target, cpu, paper"),
+     "unknown preset 'huge'; valid presets: smoke, quick, quick32, quick32_target, "
+     "quick32_target_e200, cpu, paper"),
     ("eval.motions=[picking,pushing]", "eval.motions has unknown motion(s) ['pushing']"),
     ("data.path=/nonexistent/tooluse.h5", "dataset file /nonexistent/tooluse.h5 does not exist"),
     # the augment amounts are AugmentConfig's own checks, named as the Hydra keys

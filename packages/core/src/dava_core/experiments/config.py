@@ -64,7 +64,8 @@ def family_variant(name: str) -> tuple[str | None, str | None]:
     return (v.query, v.predictor) if v is not None else (None, None)
 
 
-PRESETS: tuple[str, ...] = ("smoke", "quick", "quick32", "quick32_target", "cpu", "paper")
+PRESETS: tuple[str, ...] = ("smoke", "quick", "quick32", "quick32_target", "quick32_target_e200",
+                            "cpu", "paper")
 
 
 class ConfigError(ValueError):
