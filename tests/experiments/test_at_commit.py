@@ -54,3 +54,44 @@ def test_a_bad_ref_or_no_command_is_one_clear_line(worktrees: Path) -> None:
     out = subprocess.run([str(SCRIPT)], capture_output=True, text=True)
     assert out.returncode == 2 and "no command given after --" in out.stderr
     assert not worktrees.exists()
+
+
+def _zombie(pid: str) -> bool:
+    """A process that exited and waits to be reaped (by an init that may never reap it)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True  # gone already
+
+
+def test_a_background_job_is_its_own_process_group_so_one_kill_stops_it_all(
+        worktrees: Path, tmp_path: Path) -> None:
+    import os
+    import re
+    import signal
+    import time
+
+    # the job starts a child, as a sweep starts its workers: both must stop with one kill
+    job = "import subprocess, time; subprocess.Popen(['sleep', '60']); time.sleep(60)"
+    out = subprocess.run([str(SCRIPT), "--log", str(tmp_path / "job.log"), "--", sys.executable,
+                          "-c", job], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    pid = int(re.search(r"\(pid (\d+)\)", out.stdout).group(1))
+    assert f"kill -- -{pid}" in out.stdout
+    try:
+        assert os.getpgid(pid) == pid  # the group's leader: PID is the group id
+        deadline = time.time() + 30
+        while time.time() < deadline:  # the child exists
+            kids = subprocess.run(["pgrep", "-g", str(pid)], capture_output=True, text=True)
+            if len(kids.stdout.split()) >= 2:
+                break
+            time.sleep(0.2)
+        os.killpg(pid, signal.SIGTERM)
+        time.sleep(1)
+        left = subprocess.run(["pgrep", "-g", str(pid)], capture_output=True, text=True)
+        assert [p for p in left.stdout.split() if not _zombie(p)] == []  # the child went too
+    finally:
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
