@@ -188,38 +188,37 @@ def _inside_workspace(xy: tuple[float, float]) -> tuple[float, float]:
 
 
 def head_errors(policy: Policy, layouts: Sequence[Layout], motion: str = "picking",
-                steps: int = HEAD_STEPS) -> tuple[dict[str, float], tuple[int, int]]:
-    """Median distance [px of the model image] of head i from :data:`HEAD_TARGETS` [i] over
-    the first ``steps`` steps of ``motion`` trials at ``layouts``, and their (successes,
-    trials). Empty for a policy without heads."""
+                steps: int = HEAD_STEPS) -> tuple[dict[str, float], list[bool]]:
+    """``motion`` trials at ``layouts``, run once: the median distance [px of the model image]
+    of head i from :data:`HEAD_TARGETS` [i] over their first ``steps`` steps (empty for a
+    policy without heads), and each trial's success."""
     if not layouts:
-        return {}, (0, 0)
+        return {}, []
     with tempfile.TemporaryDirectory(prefix="dava-pick-after-drag-") as tmp:
         res = evaluate(policy, layouts, motion, progress=False,
                        record_states=Path(tmp) / "states.npz")
         rec = dict(np.load(next(iter(res.states.values()))))
-    counts = (sum(r.success for r in res.records), len(res.records))
+    success = [r.success for r in res.records]
     coords = rec.get("attention/coords")
     if coords is None:
-        return {}, counts
+        return {}, success
     h, w = tuple(getattr(policy, "image_size", (64, 64)))
     scale = np.array([w, h], np.float64)
     out = {}
     for head, target in enumerate(HEAD_TARGETS[: coords.shape[2]]):
         diff = (coords[:, :steps, head] - rec[f"scene/{target}_uv"][:, :steps]) * scale
         out[target] = float(np.nanmedian(np.linalg.norm(diff, axis=-1)))
-    return out, counts
+    return out, success
 
 
 def pick_after_drag(policy: Policy, consecutive: Sequence[Layout], picking: Sequence[Layout],
                     progress: bool = True) -> PickAfterDrag:
     """The in-loop consecutive trials, the fresh picks in their scenes, and the heads' errors
-    there and on ``picking`` layouts (as many as there are scenes)."""
+    there and on ``picking`` layouts (as many as there are scenes). The fresh picks' verdicts
+    and their heads' errors come from one run of those scenes."""
     trials = run_consecutive(policy, consecutive, progress=progress)
     scenes, idx, skipped = scene_layouts(trials)
-    fresh_res = evaluate(policy, scenes, "picking", progress=False) if scenes else None
-    fresh = [r.success for r in fresh_res.records] if fresh_res is not None else []
-    errs_scene, _ = head_errors(policy, scenes)
-    errs_pick, pick_counts = head_errors(policy, list(picking)[: max(len(scenes), 1)])
+    errs_scene, fresh = head_errors(policy, scenes)
+    errs_pick, picks = head_errors(policy, list(picking)[: max(len(scenes), 1)])
     errors = {k: v for k, v in (("scene", errs_scene), ("picking", errs_pick)) if v}
-    return PickAfterDrag(trials, idx, fresh, skipped, errors, pick_counts)
+    return PickAfterDrag(trials, idx, fresh, skipped, errors, (sum(picks), len(picks)))
