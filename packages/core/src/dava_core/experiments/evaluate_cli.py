@@ -251,7 +251,7 @@ def _source_tags(client: Any, run_ids: Sequence[str]) -> tuple[str, str, dict[st
     seeds = [m.get(tr.TAG_SEED, "") for m in members]
     tags = {tr.TAG_PRESET: members[0].get(tr.TAG_PRESET, ""),
             tr.TAG_DATASET_CHECKSUM: members[0].get(tr.TAG_DATASET_CHECKSUM, ""),
-            "dava.source_run": " ".join(run_ids),
+            tr.TAG_SOURCE_RUN: " ".join(run_ids),
             # the commit(s) the checkpoints were trained at: a report of evaluations names them
             tr.TAG_SOURCE_COMMIT: " ".join(sorted({m.get(tr.TAG_GIT_COMMIT, "") for m in members
                                                    if m.get(tr.TAG_GIT_COMMIT)}))}

@@ -147,7 +147,7 @@ def load_runs(client: MlflowClient, experiment: str) -> pd.DataFrame:
                 "dirty": t.get(tr.TAG_GIT_DIRTY, "") == "true",
                 # an evaluation of another run's checkpoint: where that was trained
                 "source_commit": t.get(tr.TAG_SOURCE_COMMIT, ""),
-                "source_run": t.get(SOURCE_RUN_TAG, ""),
+                "source_run": t.get(tr.TAG_SOURCE_RUN, ""),
                 "error": t.get(tr.TAG_ERROR, ""),
                 # runs from before the tag existed were evaluated on the test layouts
                 "layout_set": t.get(tr.TAG_LAYOUT_SET, "test"),
@@ -982,7 +982,6 @@ def lever_training_frame(runs: pd.DataFrame, frame: pd.DataFrame,
     return pd.DataFrame(rows)
 
 
-SOURCE_RUN_TAG = "dava.source_run"  # a re-evaluation's checkpoint run (dava-eval --track)
 TRAINING_COLUMNS = (tr.VAL_LOSS_JOINT, "time/fit_s", "torch_threads")
 
 

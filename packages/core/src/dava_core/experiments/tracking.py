@@ -81,6 +81,7 @@ TAG_SOURCE_NAME = "mlflow.source.name"  # the UI's Source column: the entry poin
 TAG_SOURCE_TYPE = "mlflow.source.type"
 TAG_GIT_DIRTY = "dava.git_dirty"
 TAG_SOURCE_COMMIT = "dava.source_commit"  # an evaluation's checkpoints' training commit(s)
+TAG_SOURCE_RUN = "dava.source_run"  # the run(s) whose checkpoint an evaluation ran
 TAG_ERROR = "dava.error"
 TAG_LAYOUT_SET = "dava.layout_set"  # test | selection (dava_core.evaluation.layout_sets)
 TAG_ENSEMBLE_SEEDS = "dava.ensemble_seeds"  # an ensemble evaluation's member seeds ("0,1,2")
