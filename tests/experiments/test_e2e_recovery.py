@@ -176,3 +176,60 @@ def test_output_folder_of_a_live_run_is_refused(tmp_path: Path) -> None:
         client = tr.connect(f"sqlite:///{db}")
         assert all(not client.search_runs([e.experiment_id])
                    for e in client.search_experiments())
+
+
+def _group_alive(pgid: int) -> list[int]:
+    """Pids of the live (not zombie) processes of process group ``pgid``."""
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            alive.append(int(stat.parent.name))
+    return alive
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
+def test_a_sweeps_workers_stop_when_its_parent_is_killed(tmp_path: Path) -> None:
+    """``kill PID`` of a multirun's parent alone (not its process group): the joblib workers
+    notice, stop within seconds, and their runs end KILLED, ready to resume."""
+    collect_smoke(tmp_path)
+    args = ["--multirun", "--config-dir", str(dc.sweeps_dir()), "--config-name", "table1",
+            "experiment=smoke", "model=passive_single", "seed=0,1", "trainer.max_epochs=500",
+            "hydra.launcher.n_jobs=2", "torch_threads=1", "tracking.experiment=orphans"]
+    proc = subprocess.Popen([str(BIN / "dava-train"), *args], env=smoke_env(tmp_path),
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    db = tmp_path / "mlruns" / "mlflow.db"
+    deadline = time.monotonic() + 240
+    try:  # both workers training: each run has an epoch logged
+        while True:
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert time.monotonic() < deadline, "two runs did not log an epoch within 240 s"
+            time.sleep(0.3)
+            if not db.exists():
+                continue
+            client = tr.connect(f"sqlite:///{db}")
+            exp_ = client.get_experiment_by_name("orphans")
+            runs = client.search_runs([exp_.experiment_id]) if exp_ else []
+            if len(runs) == 2 and all(client.get_metric_history(r.info.run_id, "train/loss")
+                                      for r in runs):
+                break
+        os.kill(proc.pid, signal.SIGKILL)  # the parent only, as `kill -9 PID` would
+        proc.wait()
+        t0 = time.monotonic()
+        while _group_alive(proc.pid) and time.monotonic() - t0 < 60:
+            time.sleep(0.3)
+        left = _group_alive(proc.pid)
+        assert not left, f"processes {left} outlived the sweep's parent by 60 s"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    runs = client.search_runs([exp_.experiment_id])
+    assert sorted(r.info.status for r in runs) == ["KILLED", "KILLED"]
+    assert all(len(client.get_metric_history(r.info.run_id, "train/loss")) < 500 for r in runs)

@@ -25,6 +25,10 @@ artifacts: ``config/resolved_config.yaml``, ``checkpoints/last.ckpt``, ``eval/tr
 Resume: the same command again after a kill continues from ``<train_dir>/checkpoints/
 last.ckpt`` into the same run. Outputs go to ``${hydra:runtime.output_dir}``; nothing depends
 on the working directory.
+
+Stop: SIGTERM (or Ctrl-C) ends the run KILLED. In a multirun, each joblib worker watches its
+parent and stops itself once the parent has died (``dava_core.experiments.stop``), so killing a
+sweep's ``dava-train`` leaves no workers training.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from dava_core.evaluation.mean_plan import PLAN_FILE as MEAN_PLAN_FILE
-from dava_core.experiments import cells
+from dava_core.experiments import cells, stop
 from dava_core.experiments import config as dc
 from dava_core.experiments import tracking as tr
 from dava_core.experiments.app_logging import tidy_library_logging
@@ -115,6 +119,14 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
     """One cell; returns its success metrics (None when skipped: FINISHED, or trained by
     another live sweep)."""
     check(cfg)
+    stop.exit_on_sigterm()  # SIGTERM: the run ends KILLED (resumable), not left RUNNING
+    if _multirun() and stop.is_worker_process():
+        stop.stop_with_parent()  # a killed sweep's workers stop too (dava_core.experiments.stop)
+    with stop.exit_if_orphaned():
+        return _run_cell(cfg)
+
+
+def _run_cell(cfg: DictConfig) -> dict[str, float] | None:
     dc.resolve_runtime(cfg)  # trainer.precision=auto -> what this machine computes natively
     if cfg.torch_threads:
         import torch
