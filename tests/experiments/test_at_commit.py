@@ -54,6 +54,13 @@ def test_a_bad_ref_or_no_command_is_one_clear_line(worktrees: Path) -> None:
     out = subprocess.run([str(SCRIPT)], capture_output=True, text=True)
     assert out.returncode == 2 and "no command given after --" in out.stderr
     assert not worktrees.exists()
+    # a command that does not exist in the worktree fails now, not in the background's log
+    log = worktrees.parent / "job.log"
+    out = subprocess.run([str(SCRIPT), "--log", str(log), "--", ".venv/bin/dava-train"],
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and "command not found in" in out.stderr
+    assert ".venv/bin/dava-train" in out.stderr and "name them bare" in out.stderr
+    assert not log.exists()
 
 
 def _zombie(pid: str) -> bool:
