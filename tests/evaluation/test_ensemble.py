@@ -138,3 +138,45 @@ def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkp
     assert lever_training_frame(runs_frame, frame)["seeds"].tolist() == ["{2,4}"]
     assert frame[["lever", "model", "seeds"]].values.tolist() == [["ensemble_2",
                                                                     "active_layered", "{2,4}"]]
+
+
+def test_ensemble_size_evaluates_disjoint_ensembles_ordered_by_seed(tiny_checkpoint,
+                                                                   tmp_path: Path,
+                                                                   capsys) -> None:
+    """--ensemble-size 2 over four runs (seeds given out of order): two ensembles, seeds {1,3}
+    and {5,7}, each its own output folder and tracked run; bad sizes and a run of another model
+    are refused before any trial."""
+    from dava_core.experiments import tracking as tr
+
+    data = tmp_path / "d.h5"
+    shutil.copy(Path(tiny_checkpoint).parents[2] / "demo.h5", data)
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = tr.connect(uri)
+    exp = client.create_experiment("src", artifact_location=(tmp_path / "art").as_uri())
+    runs = {}
+    for seed, model in ((5, "active_layered"), (1, "active_layered"), (7, "active_layered"),
+                        (3, "active_layered"), (9, "vanilla_fcn")):
+        run = client.create_run(exp, tags={tr.TAG_MODEL: model, tr.TAG_SEED: str(seed)})
+        client.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
+        runs[seed] = run.info.run_id
+    common = ["--layout-set", "selection", "--data", str(data), "--motions", "picking",
+              "--trials", "1", "--horizon", "2", "--videos", "0", "--quiet",
+              "--tracking-uri", uri, "--track", "lev", "--lever", "ens2"]
+    out = tmp_path / "eval"
+    four = [runs[s] for s in (5, 1, 7, 3)]
+    for bad, message in (([*four[:3]], "multiple of 2"), (four[:2], "at least 4"),
+                         ([*four[:3], runs[9]], "differ in dava.model")):
+        assert main(["--run-id", *bad, "--ensemble-size", "2", *common, "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err
+    assert main(["--run-id", *four, "--ensemble-size", "1", *common, "--out", str(out)]) == 2
+    assert "at least 2 members" in capsys.readouterr().err
+    assert not out.exists()
+    assert client.get_experiment_by_name("lev") is None  # nothing recorded
+
+    assert main(["--run-id", *four, "--ensemble-size", "2", *common, "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["ensemble-s1", "ensemble-s5"]
+    assert all((out / d / "trials.csv").is_file() for d in ("ensemble-s1", "ensemble-s5"))
+    tracked = client.search_runs([client.get_experiment_by_name("lev").experiment_id])
+    assert sorted((r.data.tags[tr.TAG_SEED], r.data.tags[tr.TAG_ENSEMBLE_SEEDS],
+                   r.data.tags["dava.source_run"]) for r in tracked) == [
+        ("1", "1,3", f"{runs[1]} {runs[3]}"), ("5", "5,7", f"{runs[5]} {runs[7]}")]

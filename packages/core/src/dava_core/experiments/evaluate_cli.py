@@ -15,6 +15,9 @@
     dava-eval --checkpoint last.ckpt --layouts picking=a.yaml dragging=b.json
     dava-eval --run-id 3f2a... 8c1d... 77e0... --layout-set selection --data data/quick.h5 \
         --ensemble-reduce median     # several runs as one policy (evaluation/ensemble.py)
+    dava-eval --run-id R0 R1 ... R8 --ensemble-size 3 --track levers-quick --lever L ...
+        # nine runs as three disjoint ensembles of three (by seed: 0-2, 3-5, 6-8), one after
+        # the other, each in <out>/ensemble-s<first seed>/ and tracked as its own run
 
 Writes ``<out>/trials.csv`` (one row per trial), ``<out>/metrics.json``
 (``success/<motion>/{count,trials,rate}``), ``<out>/videos/<motion>_trial<k>.mp4`` for the
@@ -155,6 +158,10 @@ def _build_parser() -> argparse.ArgumentParser:
                           "of DATASET (.h5), replayed open loop")
     p.add_argument("--ensemble-reduce", choices=REDUCTIONS, default="mean",
                    help="how an ensemble's commands are combined, joint by joint (mean)")
+    p.add_argument("--ensemble-size", type=int, metavar="K",
+                   help="split --run-id's runs, ordered by seed, into disjoint ensembles of K "
+                        "and evaluate each (in <out>/ensemble-s<first seed>/; with --track, "
+                        "one run each): the seeds of an ensemble lever")
     p.add_argument("--artifact-path", help="checkpoint path inside the run (default: last.ckpt)")
     p.add_argument("--tracking-uri", help="MLflow store (default: the repo's sqlite file)")
     p.add_argument("--layouts", nargs="+", metavar="[MOTION=]FILE",
@@ -387,8 +394,60 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
                         image_size=image_size)
 
 
+def ensemble_groups(client: Any, run_ids: Sequence[str], size: int) -> list[list[str]]:
+    """``run_ids`` ordered by their runs' seeds and cut into disjoint groups of ``size``:
+    ensembles that share no member, so their results are independent samples."""
+    from mlflow.exceptions import MlflowException
+
+    from dava_core.experiments import tracking as tr
+
+    if size < 2:
+        raise EvalInputError(f"--ensemble-size {size}: an ensemble has at least 2 members")
+    if len(run_ids) % size or len(run_ids) == size:
+        raise EvalInputError(f"--ensemble-size {size}: give a multiple of {size} runs, at least "
+                             f"{2 * size} (got {len(run_ids)}); for one ensemble leave it out")
+    seeds = {}
+    for run_id in run_ids:
+        try:
+            seed = client.get_run(run_id).data.tags.get(tr.TAG_SEED, "")
+        except MlflowException as exc:
+            raise EvalInputError(f"--run-id {run_id}: {exc.message}") from exc
+        if not seed.lstrip("-").isdigit():
+            raise EvalInputError(f"--run-id {run_id}: no integer seed tag ({tr.TAG_SEED})")
+        seeds[run_id] = int(seed)
+    ordered = sorted(run_ids, key=lambda r: seeds[r])
+    return [ordered[i:i + size] for i in range(0, len(ordered), size)]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
+    if args.ensemble_size is None:
+        return _main_one(args)
+    if not args.run_id:
+        print("dava-eval: error: --ensemble-size splits --run-id's runs; give --run-id",
+              file=sys.stderr)
+        return 2
+    from dava_core.experiments import tracking as tr
+    try:  # every group is checked before the first trial runs
+        client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
+        groups = ensemble_groups(client, args.run_id, args.ensemble_size)
+        for group in groups:
+            _source_tags(client, group)
+    except (tr.TrackingError, EvalInputError) as exc:
+        print(f"dava-eval: error: {exc}", file=sys.stderr)
+        return 2
+    for group in groups:
+        seed = _source_tags(client, group)[1]
+        sub = argparse.Namespace(**{**vars(args), "run_id": group,
+                                    "out": args.out / f"ensemble-s{seed}"})
+        print(f"dava-eval: ensemble of runs {' '.join(r[:8] for r in group)} (seed {seed})")
+        status = _main_one(sub)
+        if status:
+            return status
+    return 0
+
+
+def _main_one(args: argparse.Namespace) -> int:
     from dava_core.evaluation.policy import CheckpointError
     if args.track:  # the store must take the result: checked before any trial runs
         from dava_core.experiments import tracking as tr
