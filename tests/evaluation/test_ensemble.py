@@ -164,7 +164,7 @@ def test_ensemble_size_evaluates_disjoint_ensembles_ordered_by_seed(tiny_checkpo
               "--tracking-uri", uri, "--track", "lev", "--lever", "ens2"]
     out = tmp_path / "eval"
     four = [runs[s] for s in (5, 1, 7, 3)]
-    for bad, message in (([*four[:3]], "multiple of 2"), (four[:2], "at least 4"),
+    for bad, message in (([*four[:3]], "multiple of 2"),
                          ([*four[:3], runs[9]], "differ in dava.model")):
         assert main(["--run-id", *bad, "--ensemble-size", "2", *common, "--out", str(out)]) == 2
         assert message in capsys.readouterr().err

@@ -203,7 +203,7 @@ def _build_parser() -> argparse.ArgumentParser:
 def track_result(args: argparse.Namespace, result: EvalResult,
                  source: tuple[str, str, dict[str, str]] | None = None) -> str:
     """Record ``result`` as a FINISHED run of ``args.track`` (see ``--track``); its id.
-    ``source``: :func:`_source_tags` of ``args.run_id``, where the caller has it already."""
+    ``source``: :func:`source_tags` of ``args.run_id``, where the caller has it already."""
     from dava_core.experiments import tracking as tr
 
     client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
@@ -212,7 +212,7 @@ def track_result(args: argparse.Namespace, result: EvalResult,
         from dava_sim.dataset import array_checksum
         tags = {tr.TAG_DATASET_CHECKSUM: array_checksum(args.mean_plan)}
     if args.run_id:
-        model, seed, tags = source or _source_tags(client, args.run_id)
+        model, seed, tags = source or source_tags(client, args.run_id)
         if len(args.run_id) > 1:
             tags["dava.ensemble_reduce"] = args.ensemble_reduce
     elif args.checkpoint is not None:
@@ -232,7 +232,7 @@ def track_result(args: argparse.Namespace, result: EvalResult,
     return str(run.info.run_id)
 
 
-def _source_tags(client: Any, run_ids: Sequence[str]) -> tuple[str, str, dict[str, str]]:
+def source_tags(client: Any, run_ids: Sequence[str]) -> tuple[str, str, dict[str, str]]:
     """Model, seed and tags of a tracked evaluation of ``run_ids``' checkpoints.
 
     One run: its model and seed. An ensemble: the members' common model, the smallest member
@@ -403,9 +403,9 @@ def ensemble_groups(client: Any, run_ids: Sequence[str], size: int) -> list[list
 
     if size < 2:
         raise EvalInputError(f"--ensemble-size {size}: an ensemble has at least 2 members")
-    if len(run_ids) % size or len(run_ids) == size:
-        raise EvalInputError(f"--ensemble-size {size}: give a multiple of {size} runs, at least "
-                             f"{2 * size} (got {len(run_ids)}); for one ensemble leave it out")
+    if len(run_ids) % size or not run_ids:
+        raise EvalInputError(f"--ensemble-size {size}: give a multiple of {size} runs (got "
+                             f"{len(run_ids)})")
     seeds = {}
     for run_id in run_ids:
         try:
@@ -432,12 +432,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
         groups = ensemble_groups(client, args.run_id, args.ensemble_size)
         for group in groups:
-            _source_tags(client, group)
+            source_tags(client, group)
     except (tr.TrackingError, EvalInputError) as exc:
         print(f"dava-eval: error: {exc}", file=sys.stderr)
         return 2
     for group in groups:
-        seed = _source_tags(client, group)[1]
+        seed = source_tags(client, group)[1]
         sub = argparse.Namespace(**{**vars(args), "run_id": group,
                                     "out": args.out / f"ensemble-s{seed}"})
         print(f"dava-eval: ensemble of runs {' '.join(r[:8] for r in group)} (seed {seed})")
@@ -459,7 +459,7 @@ def _main_one(args: argparse.Namespace) -> int:
     source = None
     if args.track and args.run_id:  # runs that cannot share a row are refused before any trial
         try:
-            source = _source_tags(client, args.run_id)
+            source = source_tags(client, args.run_id)
         except EvalInputError as exc:
             print(f"dava-eval: error: {exc}", file=sys.stderr)
             return 2

@@ -1,0 +1,91 @@
+"""``dava-ensembles``: an experiment's fits as disjoint ensembles, tracked for a table, with the
+references; resumable; bad input refused before any trial. A real sqlite store and real
+rollouts of the tiny checkpoint."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from dava_core.experiments import tracking as tr
+from dava_core.experiments.ensembles_cli import main
+from dava_core.experiments.report import load_runs, select_runs
+
+
+def _store(tmp_path: Path, tiny_checkpoint: Path) -> tuple[str, Path, dict[str, str]]:
+    """Experiment ``fits``: active_layered seeds 3, 0, 2, 1 (FINISHED), one FAILED seed 4, and
+    an evaluation run of seed 0 (``dava.source_run``): only the four fits are members."""
+    data = tmp_path / "d.h5"
+    shutil.copy(Path(tiny_checkpoint).parents[2] / "demo.h5", data)
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = tr.connect(uri)
+    exp = client.create_experiment("fits", artifact_location=(tmp_path / "art").as_uri())
+    ids = {}
+    for seed, status, extra in ((3, "FINISHED", {}), (0, "FINISHED", {}), (2, "FINISHED", {}),
+                                (1, "FINISHED", {}), (4, "FAILED", {}),
+                                (0, "FINISHED", {tr.TAG_SOURCE_RUN: "x"})):
+        run = client.create_run(exp, tags={tr.TAG_MODEL: "active_layered",
+                                           tr.TAG_SEED: str(seed), **extra})
+        client.log_param(run.info.run_id, "data.path", str(data))
+        client.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
+        client.set_terminated(run.info.run_id, status=status)
+        if not extra and status == "FINISHED":
+            ids[str(seed)] = run.info.run_id
+    return uri, data, ids
+
+
+SMALL = ["--motions", "picking", "--trials", "1", "--horizon", "2"]
+
+
+def test_fits_become_disjoint_ensembles_with_the_references_and_a_rerun_skips_them(
+        tiny_checkpoint, tmp_path: Path, capsys) -> None:
+    uri, data, ids = _store(tmp_path, tiny_checkpoint)
+    out = tmp_path / "eval"
+    args = ["--experiment", "fits", "--size", "2", "--tracking-uri", uri, "--out", str(out),
+            *SMALL]
+    assert main(args) == 0
+    client = tr.connect(uri)
+    runs = load_runs(client, "fits-ensemble2")
+    ens = runs[runs["ensemble_seeds"] != ""]
+    assert sorted(ens["ensemble_seeds"]) == ["0,1", "2,3"]
+    assert sorted(ens["seed"]) == [0, 2]
+    sources = {tuple(s.split()) for s in ens["source_run"]}
+    assert sources == {(ids["0"], ids["1"]), (ids["2"], ids["3"])}
+    assert sorted(runs["model"]) == ["active_layered", "active_layered", "expert", "mean_plan"]
+    assert (runs["status"] == "FINISHED").all() and (runs["layout_set"] == "test").all()
+    used, _ = select_runs(runs)  # the report's table takes the ensembles as two seeds
+    assert sorted(used[used["model"] == "active_layered"]["seed"]) == [0, 2]
+    assert (out / "active_layered" / "ensemble-s2" / "trials.csv").is_file()
+    assert "dava-report --experiment fits-ensemble2" in capsys.readouterr().err
+
+    assert main(args) == 0  # everything is tracked already: nothing runs again
+    err = capsys.readouterr().err
+    assert err.count("skipped, already tracked") == 2 and "reference" not in err
+    assert len(load_runs(client, "fits-ensemble2")) == 4
+
+
+def test_a_lever_is_selected_and_tagged_and_bad_input_is_refused_first(
+        tiny_checkpoint, tmp_path: Path, capsys) -> None:
+    uri, data, ids = _store(tmp_path, tiny_checkpoint)
+    client = tr.connect(uri)
+    out = tmp_path / "eval"
+    base = ["--experiment", "fits", "--tracking-uri", uri, "--out", str(out), *SMALL]
+    for bad, message in ((["--size", "3"], "multiple of 3"),
+                         (["--size", "2", "--models", "vanilla_fcn"], "no FINISHED fits"),
+                         (["--size", "2", "--lever", "nope"], "tagged 'nope'"),
+                         (["--size", "2", "--data", str(tmp_path / "no.h5")], "no such dataset"),
+                         (["--size", "2", "--experiment", "absent"], "no experiment 'absent'")):
+        assert main([*base, *bad]) == 2
+        assert message in capsys.readouterr().err
+    assert not out.exists()
+    assert client.get_experiment_by_name("fits-ensemble3") is None
+    assert client.get_experiment_by_name("fits-ensemble2") is None
+
+    for seed in ("0", "1"):
+        client.set_tag(ids[seed], tr.TAG_LEVER, "lev")
+    assert main([*base, "--size", "2", "--lever", "lev", "--layout-set", "selection",
+                 "--track", "levers", "--no-references"]) == 0
+    (run,) = client.search_runs([client.get_experiment_by_name("levers").experiment_id])
+    tags = run.data.tags
+    assert (tags[tr.TAG_LEVER], tags[tr.TAG_ENSEMBLE_SEEDS]) == ("lev_ensemble2", "0,1")
+    assert tags[tr.TAG_LAYOUT_SET] == "selection"
