@@ -22,7 +22,8 @@ INSTALL_INPUTS := constraints.txt pyproject.toml $(addsuffix /pyproject.toml,$(P
 help:
 	@echo "dava: make <target>"
 	@echo "  table        Table I: collect, train the six models + expert + blind reference, report"
-	@echo "               (TABLE_PRESET=smoke: about a minute; SEEDS=0,1,2 for a committed table)"
+	@echo "               (TABLE_PRESET=smoke: about a minute; SEEDS=0,1,2 for a committed table;"
+	@echo "               ENSEMBLE=3 with 3k seeds: also the table of disjoint ensembles of 3)"
 	@echo "  table-slurm  Table I as SLURM jobs (MLFLOW_TRACKING_URI=<server>, SLURM_OVERRIDES=partition...)"
 	@echo "  table-slurm-local  the same on a one-node cluster and MLflow server started here"
 	@echo "  smoke        the whole chain on a tiny dataset in about a minute (numbers meaningless)"
@@ -67,6 +68,9 @@ TABLE_OVERRIDES ?=
 # on 2 cores with TABLE_OVERRIDES="hydra.launcher.n_jobs=3 torch_threads=1", 2026-12-24;
 # quick: 7-9 hours)
 SEEDS ?= 0
+# `make table SEEDS=0,1,2,3,4,5 ENSEMBLE=3`: after the table, every model's fits as disjoint
+# ensembles of 3 (dava-ensembles; each ensemble a seed of reports/table1-<preset>-ensemble3/)
+ENSEMBLE ?=
 TABLE_EXPERIMENT = table1-$(TABLE_PRESET)
 COLLECT_smoke = --out "$$home/data/smoke.h5" --limit 1 --val-per-motion 1 --image-size 32
 COLLECT_quick = --out "$$home/data/quick.h5" $(QUICK_COLLECT)
@@ -93,6 +97,12 @@ table: install
 	$(BIN)/dava-view $(TABLE_DATA) --sheet "$$home/reports/dataset/contact_sheet_$(TABLE_PRESET).png" || exit $$?; \
 	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \
 	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \
+	if [ -n "$(ENSEMBLE)" ]; then \
+	  $(BIN)/dava-ensembles --experiment $(TABLE_EXPERIMENT) --size $(ENSEMBLE) \
+	    --out "$$home/eval/ensembles/$(TABLE_EXPERIMENT)" || exit $$?; \
+	  $(BIN)/dava-report --experiment $(TABLE_EXPERIMENT)-ensemble$(ENSEMBLE) || exit $$?; \
+	  echo "dava: Table I of ensembles of $(ENSEMBLE) at $$home/reports/$(TABLE_EXPERIMENT)-ensemble$(ENSEMBLE)/success_rates.md"; \
+	fi; \
 	echo "dava: compare the runs in the MLflow UI: make ui  (then open http://127.0.0.1:$${DAVA_UI_PORT:-5000}, experiment $(TABLE_EXPERIMENT))"; \
 	exit $$status
 

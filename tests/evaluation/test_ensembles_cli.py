@@ -7,12 +7,14 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import pandas as pd
 from dava_core.experiments import tracking as tr
 from dava_core.experiments.ensembles_cli import main
 from dava_core.experiments.report import load_runs, select_runs
 
 
-def _store(tmp_path: Path, tiny_checkpoint: Path) -> tuple[str, Path, dict[str, str]]:
+def _store(tmp_path: Path, tiny_checkpoint: Path, params: dict[str, str] | None = None
+           ) -> tuple[str, Path, dict[str, str]]:
     """Experiment ``fits``: active_layered seeds 3, 0, 2, 1 (FINISHED), one FAILED seed 4, and
     an evaluation run of seed 0 (``dava.source_run``): only the four fits are members."""
     data = tmp_path / "d.h5"
@@ -27,6 +29,8 @@ def _store(tmp_path: Path, tiny_checkpoint: Path) -> tuple[str, Path, dict[str, 
         run = client.create_run(exp, tags={tr.TAG_MODEL: "active_layered",
                                            tr.TAG_SEED: str(seed), **extra})
         client.log_param(run.info.run_id, "data.path", str(data))
+        for k, v in (params or {}).items():
+            client.log_param(run.info.run_id, k, v)
         client.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
         client.set_terminated(run.info.run_id, status=status)
         if not extra and status == "FINISHED":
@@ -89,3 +93,40 @@ def test_a_lever_is_selected_and_tagged_and_bad_input_is_refused_first(
     tags = run.data.tags
     assert (tags[tr.TAG_LEVER], tags[tr.TAG_ENSEMBLE_SEEDS]) == ("lev_ensemble2", "0,1")
     assert tags[tr.TAG_LAYOUT_SET] == "selection"
+
+
+def test_the_ensembles_are_evaluated_with_the_members_protocol(tiny_checkpoint,
+                                                              tmp_path: Path, capsys) -> None:
+    """No --motions / --trials / --horizon: the members' eval.* parameters (a smoke table's
+    two trials of picking, its horizon margin) make the ensembles' protocol; members that
+    disagree are refused."""
+    protocol = {"eval.motions": '["picking"]', "eval.trials_per_motion": "2",
+                "eval.seed": "1000", "eval.horizon_margin": "0.05"}
+    uri, data, ids = _store(tmp_path, tiny_checkpoint, protocol)
+    out = tmp_path / "eval"
+    args = ["--experiment", "fits", "--size", "2", "--tracking-uri", uri, "--out", str(out),
+            "--no-references"]
+    assert main(args) == 0
+    client = tr.connect(uri)
+    runs = load_runs(client, "fits-ensemble2")
+    assert (runs["success/picking/trials"] == 2).all()
+    assert "success/dragging/trials" not in runs
+    trials = pd.read_csv(out / "active_layered" / "ensemble-s0" / "trials.csv")
+    assert (trials["steps"] == 3).all()  # round(0.05 x 60 frames)
+
+    other = tmp_path / "other"
+    other.mkdir()
+    uri2, _, _ = _store(other, tiny_checkpoint, protocol)  # and two fits evaluated otherwise
+    client2 = tr.connect(uri2)
+    run = client2.create_run(client2.get_experiment_by_name("fits").experiment_id,
+                             tags={tr.TAG_MODEL: "active_layered", tr.TAG_SEED: "9"})
+    client2.log_param(run.info.run_id, "eval.trials_per_motion", "5")
+    client2.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
+    client2.set_terminated(run.info.run_id, status="FINISHED")
+    run = client2.create_run(client2.get_experiment_by_name("fits").experiment_id,
+                             tags={tr.TAG_MODEL: "active_layered", tr.TAG_SEED: "8"})
+    client2.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
+    client2.set_terminated(run.info.run_id, status="FINISHED")
+    assert main(["--experiment", "fits", "--size", "2", "--tracking-uri", uri2, "--data",
+                 str(data), "--out", str(other / "eval")]) == 2
+    assert "different eval.trials_per_motion" in capsys.readouterr().err

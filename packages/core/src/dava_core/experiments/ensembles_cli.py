@@ -73,6 +73,47 @@ def _dataset(client: tr.MlflowClient, run_ids: Sequence[str]) -> Path:
     return Path(paths.pop())
 
 
+# the members' evaluation protocol, so that the ensembles are evaluated as their table's cells
+PROTOCOL_PARAMS = ("eval.motions", "eval.trials_per_motion", "eval.seed", "eval.horizon_margin")
+
+
+def member_protocol(client: tr.MlflowClient, run_ids: Sequence[str]) -> dict[str, str]:
+    """The evaluation protocol the members were evaluated with, ``{eval.<key>: value}`` of
+    :data:`PROTOCOL_PARAMS` as logged (a key no member logged is left out: dava-eval's
+    default). Members that disagree are refused."""
+    values: dict[str, set[str]] = {k: set() for k in PROTOCOL_PARAMS}
+    for run_id in run_ids:
+        params = client.get_run(run_id).data.params
+        for k in PROTOCOL_PARAMS:
+            if k in params:
+                values[k].add(params[k])
+    for k, v in values.items():
+        if len(v) > 1:
+            raise EvalInputError(f"the fits were evaluated with different {k} ({sorted(v)}); "
+                                 "give --motions / --trials / --horizon, or --models")
+    return {k: next(iter(v)) for k, v in values.items() if v}
+
+
+def protocol_args(protocol: dict[str, str], args: argparse.Namespace) -> list[str]:
+    """dava-eval's protocol arguments: the command line's, else the members' ``protocol``."""
+    import json
+
+    from dava_core.evaluation.rollout import default_horizon
+
+    motions = args.motions or (json.loads(protocol["eval.motions"])
+                               if "eval.motions" in protocol else None)
+    out = ["--motions", *motions] if motions else []
+    trials = args.trials if args.trials is not None else protocol.get("eval.trials_per_motion")
+    out += ["--trials", str(trials)] if trials is not None else []
+    out += ["--seed", protocol["eval.seed"]] if "eval.seed" in protocol else []
+    if args.horizon:
+        out += ["--horizon", *args.horizon]
+    elif "eval.horizon_margin" in protocol and motions:
+        margin = float(protocol["eval.horizon_margin"])
+        out += ["--horizon", *(f"{m}={default_horizon(m, margin)}" for m in motions)]
+    return out
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0])
     p.add_argument("--experiment", required=True, help="where the fits are (MLflow experiment)")
@@ -93,10 +134,13 @@ def _build_parser() -> argparse.ArgumentParser:
                         "experiment (default: added unless it has them on the layout set)")
     p.add_argument("--out", type=Path, default=Path("eval/ensembles"),
                    help="output folder: <out>/<model>/ensemble-s<seed>/ (eval/ensembles)")
-    p.add_argument("--motions", nargs="+", help="as dava-eval's (default: all three)")
-    p.add_argument("--trials", type=int, help="seeded layouts per motion (dava-eval's 30)")
+    p.add_argument("--motions", nargs="+", help="as dava-eval's (default: the members' "
+                                                "eval.motions)")
+    p.add_argument("--trials", type=int, help="seeded layouts per motion (default: the members' "
+                                              "eval.trials_per_motion)")
     p.add_argument("--horizon", nargs="+", metavar="[MOTION=]STEPS",
-                   help="control steps per trial, as dava-eval's")
+                   help="control steps per trial, as dava-eval's (default: from the members' "
+                        "eval.horizon_margin)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1)")
     p.add_argument("--tracking-uri", help="MLflow store (default: the repo's sqlite file)")
     return p
@@ -124,7 +168,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for model_groups in groups.values():
             for g in model_groups:
                 evaluate_cli.source_tags(client, g)  # one model, preset and dataset
-        data = args.data or _dataset(client, [r for runs in members.values() for _, r in runs])
+        every = [r for runs in members.values() for _, r in runs]
+        data = args.data or _dataset(client, every)
+        protocol = protocol_args(member_protocol(client, every), args)
         if not data.is_file():
             raise EvalInputError(f"--data {data}: no such dataset file")
         try:
@@ -138,9 +184,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     common = ["--layout-set", args.layout_set, "--data", str(data), "--videos", "0", "--quiet",
               "--threads", str(args.threads), "--track", track,
               *(["--tracking-uri", args.tracking_uri] if args.tracking_uri else []),
-              *(["--motions", *args.motions] if args.motions else []),
-              *(["--trials", str(args.trials)] if args.trials else []),
-              *(["--horizon", *args.horizon] if args.horizon else []),
+              *protocol,
               *(["--lever", lever] if lever else [])]
     for model, model_groups in groups.items():
         seeds = dict((r, s) for s, r in members[model])
