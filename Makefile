@@ -78,12 +78,14 @@ COLLECT_cpu = $(COLLECT_quick)
 COLLECT_quick32 = --out "$$home/data/quick32.h5" $(QUICK_COLLECT) --image-size 32
 COLLECT_quick32_target = $(COLLECT_quick32)
 COLLECT_quick32_target_e200 = $(COLLECT_quick32)
+COLLECT_quick32_target_e400 = $(COLLECT_quick32)
 DATA_smoke = data/smoke.h5
 DATA_quick = data/quick.h5
 DATA_cpu = data/quick.h5
 DATA_quick32 = data/quick32.h5
 DATA_quick32_target = $(DATA_quick32)
 DATA_quick32_target_e200 = $(DATA_quick32)
+DATA_quick32_target_e400 = $(DATA_quick32)
 TABLE_COLLECT = $(or $(COLLECT_$(TABLE_PRESET)),--out "$$home/$(DATA)")
 TABLE_DATA = "$$home/$(or $(DATA_$(TABLE_PRESET)),$(DATA))"
 

@@ -129,24 +129,28 @@ def test_quick32_target_is_quick32_plus_the_attention_target_where_a_model_has_h
     dc.validate(target, check_dataset=False)
 
 
+@pytest.mark.parametrize("epochs", [200, 400])
 @pytest.mark.parametrize("model", [m for m in dc.known_models() if m not in dc.REFERENCES])
-def test_quick32_target_e200_is_quick32_target_in_200_epochs(model: str, tmp_path: Path) -> None:
+def test_quick32_target_eN_is_quick32_target_in_N_epochs(model: str, epochs: int,
+                                                         tmp_path: Path) -> None:
     base = _compose("config", ["experiment=quick32_target", f"model={model}"], tmp_path)
-    long = _compose("config", ["experiment=quick32_target_e200", f"model={model}"], tmp_path)
-    assert long.preset == "quick32_target_e200" and long.trainer.max_epochs == 200
+    long = _compose("config", [f"experiment=quick32_target_e{epochs}", f"model={model}"],
+                    tmp_path)
+    assert long.preset == f"quick32_target_e{epochs}" and long.trainer.max_epochs == epochs
     long.trainer.max_epochs = base.trainer.max_epochs
     for group in ("data", "model", "trainer", "eval"):
         assert OmegaConf.to_container(long[group]) == OmegaConf.to_container(base[group])
     dc.validate(long, check_dataset=False)
 
 
-def test_quick32_target_e200_trains_what_lever_attention_target_e200_measured(
-        tmp_path: Path) -> None:
+@pytest.mark.parametrize("epochs", [200, 400])
+def test_quick32_target_eN_trains_what_lever_attention_target_eN_measured(
+        epochs: int, tmp_path: Path) -> None:
     """The preset's Active+Layered is the lever's fit: the same data, model and trainer keys."""
-    preset = _compose("table1", ["experiment=quick32_target_e200", "model=active_layered"],
+    preset = _compose("table1", [f"experiment=quick32_target_e{epochs}", "model=active_layered"],
                       tmp_path, sweeps=True)
     lever = _compose("table1", ["experiment=quick32", "model=active_layered",
-                                "+lever=attention_target_e200"], tmp_path, sweeps=True)
+                                f"+lever=attention_target_e{epochs}"], tmp_path, sweeps=True)
     for group in ("data", "model", "trainer"):
         assert OmegaConf.to_container(preset[group]) == OmegaConf.to_container(lever[group])
 
@@ -306,7 +310,7 @@ def test_dataset_of_the_right_size_passes(tmp_path: Path) -> None:
     ("model.query=passive", "model 'active_layered' needs query=active predictor=layered"),
     ("preset=huge",
      "unknown preset 'huge'; valid presets: smoke, quick, quick32, quick32_target, "
-     "quick32_target_e200, cpu, paper"),
+     "quick32_target_e200, quick32_target_e400, cpu, paper"),
     ("eval.motions=[picking,pushing]", "eval.motions has unknown motion(s) ['pushing']"),
     ("data.path=/nonexistent/tooluse.h5", "dataset file /nonexistent/tooluse.h5 does not exist"),
     # the augment amounts are AugmentConfig's own checks, named as the Hydra keys

@@ -65,7 +65,7 @@ def family_variant(name: str) -> tuple[str | None, str | None]:
 
 
 PRESETS: tuple[str, ...] = ("smoke", "quick", "quick32", "quick32_target", "quick32_target_e200",
-                            "cpu", "paper")
+                            "quick32_target_e400", "cpu", "paper")
 
 
 class ConfigError(ValueError):

@@ -1,0 +1,4 @@
+# quick32_target's recipe for this model (the preset adds only the 400 epochs).
+defaults:
+  - /recipe/quick32_target/active_layered@_here_
+  - _self_
