@@ -89,6 +89,7 @@ def test_a_lever_is_selected_and_tagged_and_bad_input_is_refused_first(
         client.set_tag(ids[seed], tr.TAG_LEVER, "lev")
     assert main([*base, "--size", "2", "--lever", "lev", "--layout-set", "selection",
                  "--track", "levers", "--no-references"]) == 0
+    assert "the table: dava-report --experiment levers --levers\n" in capsys.readouterr().err
     (run,) = client.search_runs([client.get_experiment_by_name("levers").experiment_id])
     tags = run.data.tags
     assert (tags[tr.TAG_LEVER], tags[tr.TAG_ENSEMBLE_SEEDS]) == ("lev_ensemble2", "0,1")

@@ -210,8 +210,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             status = evaluate_cli.main([*source, *common, "--out", str(args.out / ref)])
             if status:
                 return status
-    print(f"{PROG}: done; the table: dava-report --experiment {track}"
-          + (" --layout-set selection" if args.layout_set != "test" else ""), file=sys.stderr)
+    default_set = "selection" if lever else "test"  # dava-report's own default for each
+    report = (f"dava-report --experiment {track}" + (" --levers" if lever else "")
+              + (f" --layout-set {args.layout_set}" if args.layout_set != default_set else ""))
+    print(f"{PROG}: done; the table: {report}", file=sys.stderr)
     return 0
 
 
