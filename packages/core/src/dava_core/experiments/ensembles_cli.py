@@ -210,9 +210,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             status = evaluate_cli.main([*source, *common, "--out", str(args.out / ref)])
             if status:
                 return status
-    default_set = "selection" if lever else "test"  # dava-report's own default for each
-    report = (f"dava-report --experiment {track}" + (" --levers" if lever else "")
-              + (f" --layout-set {args.layout_set}" if args.layout_set != default_set else ""))
+    # a lever's ensembles on the selection layouts: the lever table; else a Table I
+    levers = lever is not None and args.layout_set == "selection"
+    report = (f"dava-report --experiment {track}" + (" --levers" if levers else "")
+              + (f" --layout-set {args.layout_set}"
+                 if args.layout_set != ("selection" if levers else "test") else ""))
     print(f"{PROG}: done; the table: {report}", file=sys.stderr)
     return 0
 
