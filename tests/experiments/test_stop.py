@@ -15,23 +15,29 @@ import pytest
 from dava_core.experiments import stop
 
 # the parent: starts one spawned worker that watches it, prints the worker's pid, then sleeps
+# the parent: starts one spawned worker that watches it, prints the worker's pid, then sleeps.
+# The worker stands in for a training job: SIGTERM sets a flag (as Lightning's handler does) that
+# its loop turns into SystemExit at the next step; with "deaf" it never looks at the flag.
 PARENT = textwrap.dedent("""
-    import multiprocessing as mp, sys, time
+    import multiprocessing as mp, signal, sys, time
     from pathlib import Path
 
-    def worker(out):
+    def worker(out, deaf):
         from dava_core.experiments import stop
         Path(out).write_text("worker? %s" % stop.is_worker_process())
-        stop.exit_on_sigterm()
-        stop.stop_with_parent(poll_s=0.1)
-        try:
-            time.sleep(60)
-        except SystemExit as exc:
-            Path(out).write_text("stopped %s" % exc.code)
-            raise
+        asked = []
+        signal.signal(signal.SIGTERM, lambda *_: asked.append(1))
+        stop.stop_with_parent(poll_s=0.1, grace_s=1.0)
+        with stop.exit_if_orphaned():
+            for _ in range(600):
+                time.sleep(0.1)
+                if asked and not deaf:
+                    Path(out).write_text("stopped")
+                    raise SystemExit(1)
 
     if __name__ == "__main__":
-        p = mp.get_context("spawn").Process(target=worker, args=(sys.argv[1],))
+        deaf = sys.argv[2] == "deaf"
+        p = mp.get_context("spawn").Process(target=worker, args=(sys.argv[1], deaf))
         p.start()
         print(p.pid, flush=True)
         time.sleep(60)
@@ -47,32 +53,37 @@ def _wait_for(path: Path, text: str, timeout_s: float = 20.0) -> str:
     return path.read_text() if path.is_file() else "(nothing written)"
 
 
-def test_a_worker_stops_with_sigterm_once_its_parent_is_killed(tmp_path: Path) -> None:
+def _gone(pid: int, timeout_s: float = 10.0) -> bool:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    return False
+
+
+@pytest.mark.parametrize("deaf", [False, True])
+def test_a_worker_stops_once_its_parent_is_killed(tmp_path: Path, deaf: bool) -> None:
+    """A worker that acts on SIGTERM stops at its next step and its process exits (a loky
+    worker would wait for the next job); one that does not is ended after the grace period."""
     out = tmp_path / "worker.txt"
     script = tmp_path / "parent.py"
     script.write_text(PARENT)
-    parent = subprocess.Popen([sys.executable, str(script), str(out)], stdout=subprocess.PIPE,
-                              text=True)
+    parent = subprocess.Popen([sys.executable, str(script), str(out), "deaf" if deaf else "-"],
+                              stdout=subprocess.PIPE, text=True)
     try:
         worker_pid = int(parent.stdout.readline())
         assert _wait_for(out, "worker?") == "worker? True"
         os.kill(parent.pid, signal.SIGKILL)  # the parent can do nothing about it
         parent.wait(10)
-        assert _wait_for(out, "stopped") == f"stopped {stop.EXIT_SIGTERM}"
+        assert _gone(worker_pid), "the worker outlived its parent by 10 s"
+        assert out.read_text() == ("worker? True" if deaf else "stopped")
     finally:
         if parent.poll() is None:
             parent.kill()
-    # the worker is gone, not just signalled
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 10:
-        try:
-            os.kill(worker_pid, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.05)
-    else:
-        os.kill(worker_pid, signal.SIGKILL)
-        pytest.fail("the worker outlived its parent by 10 s")
 
 
 def test_a_live_parent_is_left_alone_and_the_watcher_starts_once() -> None:
@@ -93,22 +104,6 @@ def test_a_launched_process_is_not_a_worker() -> None:
     # pytest runs in the process the shell started: a watcher there would stop a job whose
     # nohup'ed launcher script had exited
     assert stop.is_worker_process() is False
-
-
-def test_sigterm_raises_system_exit_in_the_main_thread(tmp_path: Path) -> None:
-    code = textwrap.dedent("""
-        import os, signal, time
-        from dava_core.experiments import stop
-        assert stop.exit_on_sigterm()
-        try:
-            os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(5)
-        except SystemExit as exc:
-            print("exit", exc.code)
-    """)
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=30)
-    assert done.stdout.strip() == f"exit {stop.EXIT_SIGTERM}", done.stderr
 
 
 def test_a_bad_poll_period_is_refused() -> None:

@@ -4,11 +4,12 @@ A Hydra multirun runs its jobs in joblib (loky) worker processes. Killing the ``
 parent (``kill PID``, a closed terminal, a batch system's time limit on the parent) does not reach
 those workers: they go on training, hold the cores and the run's heartbeat, and a new sweep sees
 the cell as busy. :func:`stop_with_parent` makes a worker notice that its parent died and
-stop itself with SIGTERM, which Lightning turns into a clean exit at the next batch (and
-:func:`exit_on_sigterm` into ``SystemExit`` outside the fit), so ``run_guard`` marks the run
-KILLED and the next ``dava-train`` resumes it from its last checkpoint. The worker then
-leaves (:func:`exit_if_orphaned`): a loky worker catches a job's ``SystemExit`` and waits for
-the next job from a parent that is gone.
+stop itself with SIGTERM, which Lightning turns into a clean exit at the next batch, so
+``run_guard`` marks the run KILLED; the worker then leaves (:func:`exit_if_orphaned`: a loky
+worker catches a job's ``SystemExit`` and would wait for the next job from a parent that is
+gone). Outside a fit SIGTERM ends the process at once. A worker that has not ended ``grace_s``
+after the signal is ended by the watcher; its run is then left RUNNING with a heartbeat that
+goes stale. Either way the next ``dava-train`` resumes the run from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -20,24 +21,8 @@ import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from types import FrameType
 
 EXIT_SIGTERM = 128 + signal.SIGTERM  # the shell's status for a process ended by SIGTERM
-
-
-def _raise_exit(signum: int, frame: FrameType | None) -> None:
-    raise SystemExit(EXIT_SIGTERM)
-
-
-def exit_on_sigterm() -> bool:
-    """SIGTERM raises ``SystemExit`` in the main thread (default: the process dies at once and
-    its MLflow run is left RUNNING until its heartbeat goes stale). Lightning's own handler runs
-    this one too during a fit. Returns False (and installs nothing) off the main thread, where
-    Python cannot install signal handlers."""
-    if threading.current_thread() is not threading.main_thread():
-        return False
-    signal.signal(signal.SIGTERM, _raise_exit)
-    return True
 
 
 _watcher: threading.Thread | None = None  # one per process: loky reuses a worker for jobs
@@ -76,7 +61,7 @@ def exit_if_orphaned() -> Iterator[None]:
             _leave()
 
 
-def stop_with_parent(poll_s: float = 2.0, grace_s: float = 300.0) -> threading.Thread:
+def stop_with_parent(poll_s: float = 2.0, grace_s: float = 30.0) -> threading.Thread:
     """Start a daemon thread that sends this process SIGTERM once its parent has died (once per
     process; a second call returns the running thread).
 

@@ -26,9 +26,10 @@ Resume: the same command again after a kill continues from ``<train_dir>/checkpo
 last.ckpt`` into the same run. Outputs go to ``${hydra:runtime.output_dir}``; nothing depends
 on the working directory.
 
-Stop: SIGTERM (or Ctrl-C) ends the run KILLED. In a multirun, each joblib worker watches its
-parent and stops itself once the parent has died (``dava_core.experiments.stop``), so killing a
-sweep's ``dava-train`` leaves no workers training.
+Stop: SIGTERM during the fit (Lightning's handler) or Ctrl-C ends the run KILLED. In a
+multirun, each joblib worker watches its parent and stops itself once the parent has died
+(``dava_core.experiments.stop``), so killing a sweep's ``dava-train`` leaves no workers
+training.
 """
 
 from __future__ import annotations
@@ -119,7 +120,6 @@ def run(cfg: DictConfig) -> dict[str, float] | None:
     """One cell; returns its success metrics (None when skipped: FINISHED, or trained by
     another live sweep)."""
     check(cfg)
-    stop.exit_on_sigterm()  # SIGTERM: the run ends KILLED (resumable), not left RUNNING
     if _multirun() and stop.is_worker_process():
         stop.stop_with_parent()  # a killed sweep's workers stop too (dava_core.experiments.stop)
     with stop.exit_if_orphaned():
