@@ -28,6 +28,26 @@ def _layouts_file(path: Path, valid: bool) -> Path:
     return path
 
 
+def _wait_for_epochs(proc: subprocess.Popen, db: Path, experiment: str, n_runs: int,
+                     timeout_s: float = 240) -> tuple[tr.MlflowClient, object]:
+    """Poll ``db`` until ``experiment`` has ``n_runs`` runs that each logged an epoch (a run's
+    checkpoint is saved before its metrics); the client and the experiment. Fails if ``proc``
+    exits or ``timeout_s`` passes first."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        assert time.monotonic() < deadline, f"{n_runs} run(s) did not log an epoch in {timeout_s} s"
+        time.sleep(0.2)
+        if not db.exists():
+            continue
+        client = tr.connect(f"sqlite:///{db}")
+        exp = client.get_experiment_by_name(experiment)
+        runs = client.search_runs([exp.experiment_id]) if exp else []
+        if len(runs) == n_runs and all(client.get_metric_history(r.info.run_id, "train/loss")
+                                       for r in runs):
+            return client, exp
+
+
 @pytest.mark.slow
 def test_failed_job_is_failed_and_the_next_runs_then_only_it_reruns(tmp_path: Path) -> None:
     """Jobs in order (one at a time): a held-out layout set with an object off the table
@@ -67,20 +87,8 @@ def test_killed_run_resumes_into_the_same_run(tmp_path: Path) -> None:
     proc = subprocess.Popen([str(BIN / "dava-train"), *args], env=smoke_env(tmp_path), cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
-    db = tmp_path / "mlruns" / "mlflow.db"
-    deadline = time.monotonic() + 240
     try:  # kill once epoch 0 is logged: its checkpoint was saved before its metrics
-        while True:
-            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
-            assert time.monotonic() < deadline, "no epoch logged within 240 s"
-            time.sleep(0.2)
-            if not db.exists():
-                continue
-            client = tr.connect(f"sqlite:///{db}")
-            exp_ = client.get_experiment_by_name("dava-smoke")
-            runs = client.search_runs([exp_.experiment_id]) if exp_ else []
-            if runs and client.get_metric_history(runs[0].info.run_id, "train/loss"):
-                break
+        client, _ = _wait_for_epochs(proc, tmp_path / "mlruns" / "mlflow.db", "dava-smoke", 1)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # as an OOM killer or a lost node would
         proc.wait()
@@ -205,21 +213,8 @@ def test_a_sweeps_workers_stop_when_its_parent_is_killed(tmp_path: Path) -> None
     proc = subprocess.Popen([str(BIN / "dava-train"), *args], env=smoke_env(tmp_path),
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
-    db = tmp_path / "mlruns" / "mlflow.db"
-    deadline = time.monotonic() + 240
     try:  # both workers training: each run has an epoch logged
-        while True:
-            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
-            assert time.monotonic() < deadline, "two runs did not log an epoch within 240 s"
-            time.sleep(0.3)
-            if not db.exists():
-                continue
-            client = tr.connect(f"sqlite:///{db}")
-            exp_ = client.get_experiment_by_name("orphans")
-            runs = client.search_runs([exp_.experiment_id]) if exp_ else []
-            if len(runs) == 2 and all(client.get_metric_history(r.info.run_id, "train/loss")
-                                      for r in runs):
-                break
+        client, exp_ = _wait_for_epochs(proc, tmp_path / "mlruns" / "mlflow.db", "orphans", 2)
         os.kill(proc.pid, signal.SIGKILL)  # the parent only, as `kill -9 PID` would
         proc.wait()
         t0 = time.monotonic()
