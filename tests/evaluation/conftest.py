@@ -69,3 +69,24 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
                         {"max_epochs": 1, "accelerator": "cpu", "val_every_n_epochs": 1},
                         d / "run", seed=0, progress_bar=False)
     return ckpt
+
+
+@pytest.fixture
+def checkpoint_store(tiny_checkpoint):
+    """A factory of real sqlite MLflow stores for runs of the tiny checkpoint:
+    ``make(root, experiment) -> (uri, dataset, client, experiment_id)``, with the fixture's
+    dataset copied to ``root/d.h5`` (the selection set's seed, the blind's plans) and the
+    store at ``root/mlflow.db``."""
+    import shutil
+
+    from dava_core.experiments import tracking as tr
+
+    def make(root: Path, experiment: str):
+        data = root / "d.h5"
+        shutil.copy(Path(tiny_checkpoint).parents[2] / "demo.h5", data)
+        uri = f"sqlite:///{root / 'mlflow.db'}"
+        client = tr.connect(uri)
+        exp = client.create_experiment(experiment, artifact_location=(root / "art").as_uri())
+        return uri, data, client, exp
+
+    return make

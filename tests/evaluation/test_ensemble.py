@@ -99,6 +99,7 @@ def test_dava_eval_ensemble_bad_input_is_refused_before_any_trial(tiny_checkpoin
 
 
 def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkpoint,
+                                                                    checkpoint_store,
                                                                     tmp_path: Path,
                                                                     capsys) -> None:
     """--track of an ensemble: the members' model, the smallest member seed as its seed, the
@@ -106,11 +107,7 @@ def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkp
     from dava_core.experiments import tracking as tr
     from dava_core.experiments.report import lever_frame, lever_training_frame, load_runs
 
-    data = tmp_path / "d.h5"
-    shutil.copy(Path(tiny_checkpoint).parents[2] / "demo.h5", data)
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    client = tr.connect(uri)
-    exp = client.create_experiment("src", artifact_location=(tmp_path / "art").as_uri())
+    uri, data, client, exp = checkpoint_store(tmp_path, "src")
     runs = []
     for seed, model in ((4, "active_layered"), (2, "active_layered"), (5, "vanilla_fcn")):
         run = client.create_run(exp, tags={tr.TAG_MODEL: model, tr.TAG_SEED: str(seed),
@@ -141,6 +138,7 @@ def test_tracked_ensemble_names_its_members_and_refuses_mixed_models(tiny_checkp
 
 
 def test_ensemble_size_evaluates_disjoint_ensembles_ordered_by_seed(tiny_checkpoint,
+                                                                   checkpoint_store,
                                                                    tmp_path: Path,
                                                                    capsys) -> None:
     """--ensemble-size 2 over four runs (seeds given out of order): two ensembles, seeds {1,3}
@@ -148,11 +146,7 @@ def test_ensemble_size_evaluates_disjoint_ensembles_ordered_by_seed(tiny_checkpo
     are refused before any trial."""
     from dava_core.experiments import tracking as tr
 
-    data = tmp_path / "d.h5"
-    shutil.copy(Path(tiny_checkpoint).parents[2] / "demo.h5", data)
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    client = tr.connect(uri)
-    exp = client.create_experiment("src", artifact_location=(tmp_path / "art").as_uri())
+    uri, data, client, exp = checkpoint_store(tmp_path, "src")
     runs = {}
     for seed, model in ((5, "active_layered"), (1, "active_layered"), (7, "active_layered"),
                         (3, "active_layered"), (9, "vanilla_fcn")):

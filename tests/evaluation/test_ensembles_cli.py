@@ -4,7 +4,6 @@ rollouts of the tiny checkpoint."""
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -13,15 +12,11 @@ from dava_core.experiments.ensembles_cli import main
 from dava_core.experiments.report import load_runs, select_runs
 
 
-def _store(tmp_path: Path, tiny_checkpoint: Path, params: dict[str, str] | None = None
-           ) -> tuple[str, Path, dict[str, str]]:
+def _store(tmp_path: Path, tiny_checkpoint: Path, make_store,
+           params: dict[str, str] | None = None) -> tuple[str, Path, dict[str, str]]:
     """Experiment ``fits``: active_layered seeds 3, 0, 2, 1 (FINISHED), one FAILED seed 4, and
     an evaluation run of seed 0 (``dava.source_run``): only the four fits are members."""
-    data = tmp_path / "d.h5"
-    shutil.copy(Path(tiny_checkpoint).parents[2] / "demo.h5", data)
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    client = tr.connect(uri)
-    exp = client.create_experiment("fits", artifact_location=(tmp_path / "art").as_uri())
+    uri, data, client, exp = make_store(tmp_path, "fits")
     ids = {}
     for seed, status, extra in ((3, "FINISHED", {}), (0, "FINISHED", {}), (2, "FINISHED", {}),
                                 (1, "FINISHED", {}), (4, "FAILED", {}),
@@ -42,8 +37,8 @@ SMALL = ["--motions", "picking", "--trials", "1", "--horizon", "2"]
 
 
 def test_fits_become_disjoint_ensembles_with_the_references_and_a_rerun_skips_them(
-        tiny_checkpoint, tmp_path: Path, capsys) -> None:
-    uri, data, ids = _store(tmp_path, tiny_checkpoint)
+        tiny_checkpoint, checkpoint_store, tmp_path: Path, capsys) -> None:
+    uri, data, ids = _store(tmp_path, tiny_checkpoint, checkpoint_store)
     out = tmp_path / "eval"
     args = ["--experiment", "fits", "--size", "2", "--tracking-uri", uri, "--out", str(out),
             *SMALL]
@@ -69,8 +64,8 @@ def test_fits_become_disjoint_ensembles_with_the_references_and_a_rerun_skips_th
 
 
 def test_a_lever_is_selected_and_tagged_and_bad_input_is_refused_first(
-        tiny_checkpoint, tmp_path: Path, capsys) -> None:
-    uri, data, ids = _store(tmp_path, tiny_checkpoint)
+        tiny_checkpoint, checkpoint_store, tmp_path: Path, capsys) -> None:
+    uri, data, ids = _store(tmp_path, tiny_checkpoint, checkpoint_store)
     client = tr.connect(uri)
     out = tmp_path / "eval"
     base = ["--experiment", "fits", "--tracking-uri", uri, "--out", str(out), *SMALL]
@@ -97,13 +92,14 @@ def test_a_lever_is_selected_and_tagged_and_bad_input_is_refused_first(
 
 
 def test_the_ensembles_are_evaluated_with_the_members_protocol(tiny_checkpoint,
+                                                              checkpoint_store,
                                                               tmp_path: Path, capsys) -> None:
     """No --motions / --trials / --horizon: the members' eval.* parameters (a smoke table's
     two trials of picking, its horizon margin) make the ensembles' protocol; members that
     disagree are refused."""
     protocol = {"eval.motions": '["picking"]', "eval.trials_per_motion": "2",
                 "eval.seed": "1000", "eval.horizon_margin": "0.05"}
-    uri, data, ids = _store(tmp_path, tiny_checkpoint, protocol)
+    uri, data, ids = _store(tmp_path, tiny_checkpoint, checkpoint_store, protocol)
     out = tmp_path / "eval"
     args = ["--experiment", "fits", "--size", "2", "--tracking-uri", uri, "--out", str(out),
             "--no-references"]
@@ -117,7 +113,8 @@ def test_the_ensembles_are_evaluated_with_the_members_protocol(tiny_checkpoint,
 
     other = tmp_path / "other"
     other.mkdir()
-    uri2, _, _ = _store(other, tiny_checkpoint, protocol)  # and two fits evaluated otherwise
+    # the same fits, and two more evaluated with another protocol
+    uri2, _, _ = _store(other, tiny_checkpoint, checkpoint_store, protocol)
     client2 = tr.connect(uri2)
     run = client2.create_run(client2.get_experiment_by_name("fits").experiment_id,
                              tags={tr.TAG_MODEL: "active_layered", tr.TAG_SEED: "9"})
