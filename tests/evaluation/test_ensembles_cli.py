@@ -62,6 +62,19 @@ def test_fits_become_disjoint_ensembles_with_the_references_and_a_rerun_skips_th
     assert err.count("skipped, already tracked") == 2 and "reference" not in err
     assert len(load_runs(client, "fits-ensemble2")) == 4
 
+    # seed 0 retrained (another commit's fit): its ensemble is not the tracked one, so the
+    # track is refused before any trial instead of skipping it or mixing the two
+    exp = client.get_experiment_by_name("fits").experiment_id
+    run = client.create_run(exp, tags={tr.TAG_MODEL: "active_layered", tr.TAG_SEED: "0"})
+    client.log_param(run.info.run_id, "data.path", str(data))
+    client.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
+    client.set_terminated(run.info.run_id, status="FINISHED")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "already holds 1 ensemble(s) of other fits" in err and "seeds 0,1" in err
+    assert "--track" in err and "skipped" not in err
+    assert len(load_runs(client, "fits-ensemble2")) == 4
+
 
 def test_a_lever_is_selected_and_tagged_and_bad_input_is_refused_first(
         tiny_checkpoint, checkpoint_store, tmp_path: Path, capsys) -> None:

@@ -17,7 +17,8 @@ independent samples of the recipe, so a table of them has seeds like a table of 
 each ensemble's seed is its smallest member seed. The members are an experiment's FINISHED
 training runs (not evaluations of other runs), the newest per model and seed. Every group is
 checked before the first trial; an ensemble already tracked (same model, members, layout set
-and lever) is skipped, so an interrupted call resumes where it stopped.
+and lever) is skipped, so an interrupted call resumes where it stopped, and a track experiment
+that holds ensembles of the same model and seeds made of other fits is refused.
 """
 
 from __future__ import annotations
@@ -55,14 +56,32 @@ def member_runs(runs: pd.DataFrame, lever: str | None = None) -> dict[str, list[
 
 
 def tracked_ensembles(runs: pd.DataFrame | None, layout_set: str, lever: str | None
-                      ) -> set[tuple[str, str]]:
-    """``{(model, "s0,s1,s2")}`` of the FINISHED ensemble evaluations already in the track
-    experiment on ``layout_set`` with tag ``lever`` (None: untagged)."""
+                      ) -> dict[tuple[str, str], frozenset[str]]:
+    """``{(model, "s0,s1,s2"): member run ids}`` of the FINISHED ensemble evaluations already
+    in the track experiment on ``layout_set`` with tag ``lever`` (None: untagged)."""
     if runs is None:
-        return set()
+        return {}
     done = runs[(runs["status"] == "FINISHED") & (runs["ensemble_seeds"] != "")
                 & (runs["layout_set"] == layout_set) & (runs["lever"] == (lever or ""))]
-    return {(str(m), str(s)) for m, s in zip(done["model"], done["ensemble_seeds"], strict=True)}
+    return {(str(m), str(s)): frozenset(str(src).split())
+            for m, s, src in zip(done["model"], done["ensemble_seeds"], done["source_run"],
+                                 strict=True)}
+
+
+def check_track(done: dict[tuple[str, str], frozenset[str]], planned: dict[tuple[str, str],
+                list[str]], track: str) -> None:
+    """Refuse a track experiment that already holds an ensemble of the same model and seeds
+    made of other fits (another sweep's, another commit's): the report would take the two as
+    one cell's seeds, or the new one would be skipped as done."""
+    clash = sorted(key for key, group in planned.items()
+                   if key in done and done[key] != frozenset(group))
+    if clash:
+        model, seeds = clash[0]
+        raise EvalInputError(
+            f"{track!r} already holds {len(clash)} ensemble(s) of other fits with the same "
+            f"model and seeds (first: {model} seeds {seeds}, members "
+            f"{' '.join(sorted(r[:8] for r in done[clash[0]]))}); give another --track, or "
+            "delete or rename those runs (the MLflow UI)")
 
 
 def _dataset(client: tr.MlflowClient, run_ids: Sequence[str]) -> Path:
@@ -177,10 +196,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             tracked_runs = load_runs(client, track)
         except ReportError:  # a new experiment
             tracked_runs = None
+        done = tracked_ensembles(tracked_runs, args.layout_set, lever)
+        labels = {m: {r: s for s, r in runs} for m, runs in members.items()}
+        check_track(done, {(m, ",".join(str(labels[m][r]) for r in g)): g
+                           for m, model_groups in groups.items() for g in model_groups}, track)
     except (tr.TrackingError, EvalInputError, ReportError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
-    done = tracked_ensembles(tracked_runs, args.layout_set, lever)
     common = ["--layout-set", args.layout_set, "--data", str(data), "--videos", "0", "--quiet",
               "--threads", str(args.threads), "--track", track,
               *(["--tracking-uri", args.tracking_uri] if args.tracking_uri else []),
