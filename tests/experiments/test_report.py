@@ -536,3 +536,15 @@ def test_a_re_evaluated_baseline_shows_the_training_of_the_run_it_evaluated(
     # the median last loss 1.5e-3: seed 0 reached it at epoch 20, seed 1 never
     assert "| target | Active+Layered | 0 1 | 1.00e-03 2.00e-03 | 10 10 | 1 1 |" in md
     assert "| 20 never |" in md
+
+    # the two fits as one ensemble: its row is their mean loss and their fit minutes summed
+    ens = client.create_run(client.get_experiment_by_name("lev2").experiment_id, tags={
+        tr.TAG_MODEL: "active_layered", tr.TAG_SEED: "0", tr.TAG_LAYOUT_SET: "selection",
+        tr.TAG_LEVER: "target_ensemble2", tr.TAG_ENSEMBLE_SEEDS: "0,1",
+        tr.TAG_SOURCE_RUN: f"{fits[0]} {fits[1]}"}).info.run_id
+    tr.log_metrics(client, ens, tr.success_metrics({m: (20, 30) for m in tr.MOTIONS}))
+    client.set_terminated(ens, status="FINISHED")
+    assert report.main(["--experiment", "lev2", "--levers", "--baseline", "target", "--out",
+                        str(out), "--tracking-uri", tracking_uri]) == 0
+    md = (out / "lev2-levers-vs-target" / "levers.md").read_text()
+    assert "| target_ensemble2 | Active+Layered | {0,1} | 1.50e-03 | 20 | 1 | - | - |" in md

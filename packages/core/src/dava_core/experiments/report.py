@@ -988,11 +988,13 @@ TRAINING_COLUMNS = (tr.VAL_LOSS_JOINT, "time/fit_s", "torch_threads")
 def with_source_training(client: MlflowClient, runs: pd.DataFrame, run_ids: Sequence[str]
                          ) -> tuple[pd.DataFrame, dict[str, str]]:
     """``runs`` with the training figures (:data:`TRAINING_COLUMNS`) of every re-evaluation
-    among ``run_ids`` (a run with one ``dava.source_run`` and no validation loss of its own)
-    taken from the run whose checkpoint it evaluated, and ``{re-evaluation: source run}`` for
-    the histories. Why: a lever baseline re-evaluated on the selection layouts from a table's
-    fits is those fits; its row would otherwise say nothing of how they trained. A source run
-    that is gone leaves the row as it was (``-``)."""
+    among ``run_ids`` (a run with ``dava.source_run`` and no validation loss of its own) taken
+    from the runs whose checkpoints it evaluated, and ``{re-evaluation: source run}`` for the
+    histories (single sources only). Why: a lever baseline re-evaluated on the selection
+    layouts from a table's fits is those fits; its row would otherwise say nothing of how they
+    trained. An ensemble's row gets its members' mean last validation loss and the sum of their
+    fit times (what the ensemble cost to train). A source run that is gone leaves the row as it
+    was (``-``)."""
     from mlflow.exceptions import MlflowException
 
     out = runs.copy()
@@ -1001,18 +1003,24 @@ def with_source_training(client: MlflowClient, runs: pd.DataFrame, run_ids: Sequ
         if col not in out:
             out[col] = float("nan") if col != "torch_threads" else ""
     for i, row in out[out["run_id"].isin(set(run_ids))].iterrows():
-        source = str(row.get("source_run", "") or "")
-        if not source or len(source.split()) != 1 or pd.notna(row[tr.VAL_LOSS_JOINT]):
-            continue  # not a re-evaluation, an ensemble's, or a run that trained itself
+        sources = str(row.get("source_run", "") or "").split()
+        if not sources or pd.notna(row[tr.VAL_LOSS_JOINT]):
+            continue  # not a re-evaluation, or a run that trained itself
         try:
-            src = client.get_run(source)
+            srcs = [client.get_run(s) for s in sources]
         except MlflowException:
             continue
-        trained_by[str(row["run_id"])] = source
-        for col in (tr.VAL_LOSS_JOINT, "time/fit_s"):
-            if col in src.data.metrics:
-                out.at[i, col] = src.data.metrics[col]
-        out.at[i, "torch_threads"] = src.data.params.get("torch_threads", "")
+        if len(srcs) == 1:
+            trained_by[str(row["run_id"])] = sources[0]
+        losses = [r.data.metrics[tr.VAL_LOSS_JOINT] for r in srcs
+                  if tr.VAL_LOSS_JOINT in r.data.metrics]
+        fits = [r.data.metrics["time/fit_s"] for r in srcs if "time/fit_s" in r.data.metrics]
+        if len(losses) == len(srcs):
+            out.at[i, tr.VAL_LOSS_JOINT] = sum(losses) / len(losses)
+        if len(fits) == len(srcs):
+            out.at[i, "time/fit_s"] = sum(fits)
+        threads = {r.data.params.get("torch_threads", "") for r in srcs}
+        out.at[i, "torch_threads"] = threads.pop() if len(threads) == 1 else ""
     return out, trained_by
 
 
@@ -1112,7 +1120,8 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
              "), given with `--record`. Their training is in that table.", ""]
             if from_record.any() else []),
           "Training, per seed (`-`: a reference, which did not train; a re-evaluation of one "
-          "run's checkpoint shows that run's training). A "
+          "run's checkpoint shows that run's training; an ensemble's row its members' mean "
+          "validation loss and the sum of their fit minutes). A "
           "fit at another thread count is another fit (docs/models.md): compare levers at the "
           "same one. The largest train-loss jump is the most an epoch's training loss rose "
           "above the lowest before it (x1.0: never; x10 or more: a spike, an update that went "
