@@ -9,6 +9,11 @@ consecutive at the default horizons 72 / 72 / 144).
 Per-trial step time at batch B = (time of the batch's control step) / B. Target (issue 5):
 p99 < 10 ms at batch 1, i.e. real time at 10 Hz with ten times headroom. The machine's load
 average is printed with the figures: the 2 cores are shared, so a busy machine inflates them.
+``--ensemble K`` adds the same rows for an ensemble of K members (dava-ensembles' policy: K
+forward passes per control step), ``--image-size 32`` the quick32 presets' images.
+
+    .venv/bin/python benchmarks/bench_rollout.py --threads 1 --skip-full --image-size 32 \
+        --ensemble 3
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from dava_core.evaluation.ensemble import EnsemblePolicy  # noqa: E402
 from dava_core.evaluation.expert_policy import ExpertPolicy  # noqa: E402
 from dava_core.evaluation.policy import ModelPolicy
 from dava_core.evaluation.results import EvalResult  # noqa: E402
@@ -42,7 +48,7 @@ def per_trial_ms(res: EvalResult) -> dict[str, np.ndarray]:
 def report(label: str, res: EvalResult, skip: int) -> None:
     ms = {k: v[skip:] for k, v in per_trial_ms(res).items()}  # drop warm-up steps
     parts = "  ".join(f"{k} {np.percentile(ms[k], 50):.2f}" for k in PARTS)
-    print(f"{label:10s} per trial-step: p50 {np.percentile(ms['total'], 50):6.2f} ms  "
+    print(f"{label:15s} per trial-step: p50 {np.percentile(ms['total'], 50):6.2f} ms  "
           f"p99 {np.percentile(ms['total'], 99):6.2f} ms   (p50 parts: {parts})")
 
 
@@ -51,17 +57,29 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=2, help="torch intra-op threads (2)")
     p.add_argument("--steps", type=int, default=100, help="control steps timed per batch size")
     p.add_argument("--skip-full", action="store_true", help="skip the 90-trial evaluations")
+    p.add_argument("--image-size", type=int, default=64, help="model input H = W (64)")
+    p.add_argument("--ensemble", type=int, default=0, metavar="K",
+                   help="also time an ensemble of K members (0: none)")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     print(f"torch threads {torch.get_num_threads()}, load average "
           f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}")
-    policy = ModelPolicy(build_module("active_layered", joint_dim=8, image_size=[64, 64]), "cpu")
+    def model() -> ModelPolicy:
+        size = [a.image_size, a.image_size]
+        return ModelPolicy(build_module("active_layered", joint_dim=8, image_size=size), "cpu")
+
+    policy = model()
     layouts = protocol_layouts(1000, 30, ["consecutive"])["consecutive"]
-    for b in (1, 30):
-        res = evaluate(policy, layouts[:b], "consecutive", horizon=a.steps, batch_size=b,
-                       progress=False)
-        report(f"batch {b}", res, skip=3)
+    policies = [("", policy)]
+    if a.ensemble > 1:
+        policies.append((f"ens{a.ensemble} ", EnsemblePolicy([policy, *(
+            model() for _ in range(a.ensemble - 1))])))
+    for label, pol in policies:
+        for b in (1, 30):
+            res = evaluate(pol, layouts[:b], "consecutive", horizon=a.steps, batch_size=b,
+                           progress=False)
+            report(f"{label}batch {b}", res, skip=3)
     if a.skip_full:
         return
     for name, pol in (("active_layered", policy), ("expert", ExpertPolicy())):
