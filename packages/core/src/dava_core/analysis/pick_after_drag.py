@@ -38,7 +38,6 @@ from dava_sim.layouts import (
     ToolPlacement,
     validate_layout,
 )
-from tqdm.auto import tqdm
 
 from dava_core.evaluation.rollout import Policy, check_layouts, default_horizon, evaluate
 from dava_core.evaluation.rollout_outcome import BOTH_FINGERS, OutcomeMonitor, tool_finger_contacts
@@ -106,50 +105,36 @@ class PickAfterDrag:
 
 def run_consecutive(policy: Policy, layouts: Sequence[Layout], horizon: int | None = None,
                     progress: bool = True) -> list[DragTrial]:
-    """Consecutive trials closed loop, all in one batch; the scene is read at
-    :data:`PICK_START` and the verdict is the evaluator's (:class:`OutcomeMonitor`)."""
+    """Consecutive trials closed loop, all in one batch (the evaluator's :func:`evaluate` and
+    its verdict); the scene is read at :data:`PICK_START`."""
     layouts = check_layouts(layouts, "consecutive layouts")
     horizon = default_horizon("consecutive") if horizon is None else int(horizon)
     if horizon <= PICK_START:
         raise ValueError(f"horizon={horizon}: the pick after the drag starts at frame "
                          f"{PICK_START}; give a longer horizon")
-    size = tuple(getattr(policy, "image_size", (64, 64)))
-    envs = [ToolUseEnv(lay, image_size=size, render=False) for lay in layouts]
-    monitors = [OutcomeMonitor("consecutive") for _ in envs]
-    scene: list[tuple | None] = [None] * len(envs)
-    try:
-        for env, lay in zip(envs, layouts, strict=True):
-            env.reset(lay)
-        policy.reset(len(envs))
-        for t in tqdm(range(horizon), desc="consecutive", unit="step", disable=not progress,
-                      leave=False):
-            for mon, env in zip(monitors, envs, strict=True):
-                mon.update(env)
-            if t == PICK_START:
-                for j, (mon, env) in enumerate(zip(monitors, envs, strict=True)):
-                    pos, yaw = env.tool_pose(0)
-                    held = tool_finger_contacts(env) >= BOTH_FINGERS
-                    scene[j] = (mon.tracker.was_dragged, held,
-                                tuple(float(v) for v in env.privileged()["object"][:2]),
-                                (float(pos[0]), float(pos[1])), yaw)
-            images = np.stack([env.render() for env in envs])
-            joints = np.stack([env.joint() for env in envs]).astype(np.float32)
-            command, _ = policy.step(images, joints)
-            for j, env in enumerate(envs):
-                env.step(np.asarray(command[j]))
-        trials = []
-        for j, (mon, env) in enumerate(zip(monitors, envs, strict=True)):
-            o = mon.finish(env)
-            was_dragged, held, obj, tool, yaw = scene[j]  # type: ignore[misc]
-            c = o.pick_close
-            trials.append(DragTrial(j, o.success, o.failure_reason, bool(was_dragged),
-                                    bool(held), obj, tool, float(yaw),
-                                    None if c is None else float(c.object_xy_cm),
-                                    None if c is None else float(c.object_dz_cm)))
-        return trials
-    finally:
-        for env in envs:
-            env.close()
+    scene: dict[int, tuple] = {}
+
+    def read_scene(t: int, idx: Sequence[int], envs: Sequence[ToolUseEnv],
+                   monitors: Sequence[OutcomeMonitor]) -> None:
+        if t != PICK_START:
+            return
+        for i, env, mon in zip(idx, envs, monitors, strict=True):
+            pos, yaw = env.tool_pose(0)
+            scene[i] = (mon.tracker.was_dragged, tool_finger_contacts(env) >= BOTH_FINGERS,
+                        tuple(float(v) for v in env.privileged()["object"][:2]),
+                        (float(pos[0]), float(pos[1])), float(yaw))
+
+    res = evaluate(policy, layouts, "consecutive", horizon=horizon, batch_size=len(layouts),
+                   progress=progress, on_step=read_scene)
+    trials = []
+    for r in res.records:
+        was_dragged, held, obj, tool, yaw = scene[r.layout_index]
+        c = r.pick_close
+        trials.append(DragTrial(r.layout_index, r.success, r.failure_reason, bool(was_dragged),
+                                bool(held), obj, tool, yaw,
+                                None if c is None else float(c.object_xy_cm),
+                                None if c is None else float(c.object_dz_cm)))
+    return trials
 
 
 def scene_layouts(trials: Sequence[DragTrial], tool: str = "squeegee"

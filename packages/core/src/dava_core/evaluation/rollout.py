@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -137,6 +137,10 @@ def _check_output(next_joint: Any, batch: int, step: int) -> np.ndarray:
 # ---------------------------------------------------------------------------------- evaluate
 
 
+# on_step(t, trial indices of the batch, its envs, their outcome monitors): see evaluate()
+StepHook = Callable[[int, Sequence[int], Sequence[ToolUseEnv], Sequence[OutcomeMonitor]], None]
+
+
 def evaluate(
     policy: Policy,
     layouts: Sequence[Layout],
@@ -149,6 +153,7 @@ def evaluate(
     progress: bool = True,
     image_size: tuple[int, int] | None = None,
     video_size: int = VIDEO_SIZE,
+    on_step: StepHook | None = None,
 ) -> EvalResult:
     """Run ``policy`` closed loop from every layout for ``horizon`` control steps.
 
@@ -163,7 +168,9 @@ def evaluate(
     ``record_states``, every ``info`` key starting with ``state/`` and the attention record
     (:mod:`dava_core.evaluation.attention_record`: head coordinates, targets' projections, motion
     segment) are saved to that compressed ``.npz`` as (trials, horizon, ...) arrays, with
-    ``layout_index`` (trials,).
+    ``layout_index`` (trials,). ``on_step(t, trial indices, envs, monitors)`` is called at
+    every control step t of every batch, after the outcome monitors have seen the scene and
+    before the policy acts (an analysis that reads the scene at a given step).
 
     Raises :class:`LayoutError` / ``ValueError`` / ``TypeError`` on bad layouts, motion,
     horizon or policy before any trial runs.
@@ -203,7 +210,7 @@ def evaluate(
                 env.reset(layouts[i])
             recs, vids, st = _run_batch(policy, envs, idx, motion, horizon, bind, needs_images,
                                         n_videos, video_dir, video_size,
-                                        record_states is not None, timing, bar)
+                                        record_states is not None, timing, bar, on_step)
             records += [_record(motion, i, layouts[i], horizon, o, env, v)
                         for i, o, env, v in zip(idx, *recs, strict=True)]
             videos += vids
@@ -226,7 +233,7 @@ def evaluate(
 def _run_batch(policy: Policy, envs: list[ToolUseEnv], idx: list[int], motion: str,
                horizon: int, bind: Any, needs_images: bool, n_videos: int,
                video_dir: str | Path | None, video_size: int, want_states: bool,
-               timing: dict[str, list[float]], bar: Any
+               timing: dict[str, list[float]], bar: Any, on_step: StepHook | None = None
                ) -> tuple[tuple[list[Any], list[ToolUseEnv], list[str | None]], list[Path],
                           dict[str, np.ndarray]]:
     """Advance one batch of freshly reset envs for ``horizon`` steps (see :func:`evaluate`)."""
@@ -254,6 +261,8 @@ def _run_batch(policy: Policy, envs: list[ToolUseEnv], idx: list[int], motion: s
     for t in range(horizon):
         for mon, env in zip(monitors, envs, strict=True):
             mon.update(env)
+        if on_step is not None:
+            on_step(t, idx, envs, monitors)
         joints = np.stack([env.joint() for env in envs]).astype(np.float32)
         t0 = time.perf_counter()
         out, info = policy.step(images, joints)
