@@ -69,3 +69,27 @@ def test_policy_is_fed_the_image_size_its_checkpoint_was_trained_on() -> None:
     lay = protocol_layouts(0, 1, ["picking"])["picking"]
     res = evaluate(policy, lay, "picking", horizon=3, batch_size=1, progress=False)
     assert res.counts()["picking"][1] == 1
+
+
+def test_the_step_hook_sees_every_step_of_every_batch_before_the_policy_acts(reactive) -> None:
+    """``on_step``: once per control step and batch, with the batch's trial indices, its envs
+    (the scene the policy is about to act on: the joints it will be given) and the monitors,
+    which have seen that scene; the results are those of a run without the hook."""
+    layouts = protocol_layouts(3, N, ["picking"])["picking"]
+    calls: list[tuple[int, tuple[int, ...]]] = []
+    joints: dict[tuple[int, int], np.ndarray] = {}
+
+    def hook(t, idx, envs, monitors) -> None:
+        assert len(idx) == len(envs) == len(monitors)
+        calls.append((t, tuple(idx)))
+        for i, env in zip(idx, envs, strict=True):
+            joints[(t, i)] = env.joint().copy()
+
+    with_hook = evaluate(reactive, layouts, "picking", horizon=HORIZON, batch_size=2,
+                         progress=False, on_step=hook)
+    assert calls == [(t, idx) for idx in ((0, 1), (2, 3), (4,)) for t in range(HORIZON)]
+    plain = evaluate(reactive, layouts, "picking", horizon=HORIZON, batch_size=2,
+                     progress=False)
+    pd.testing.assert_frame_equal(_frame(with_hook), _frame(plain), check_exact=True)
+    # the scene at step t is the one after t commands: step 1's joints moved from step 0's
+    assert any(not np.array_equal(joints[(0, i)], joints[(1, i)]) for i in range(N))
