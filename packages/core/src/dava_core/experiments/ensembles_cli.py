@@ -197,9 +197,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ReportError:  # a new experiment
             tracked_runs = None
         done = tracked_ensembles(tracked_runs, args.layout_set, lever)
-        labels = {m: {r: s for s, r in runs} for m, runs in members.items()}
-        check_track(done, {(m, ",".join(str(labels[m][r]) for r in g)): g
-                           for m, model_groups in groups.items() for g in model_groups}, track)
+        seeds = {m: {r: s for s, r in runs} for m, runs in members.items()}
+        # (model, "s0,s1,s2") -> the ensemble's member runs, in the order they run
+        planned = {(m, ",".join(str(seeds[m][r]) for r in g)): g
+                   for m, model_groups in groups.items() for g in model_groups}
+        check_track(done, planned, track)
     except (tr.TrackingError, EvalInputError, ReportError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
@@ -208,19 +210,16 @@ def main(argv: Sequence[str] | None = None) -> int:
               *(["--tracking-uri", args.tracking_uri] if args.tracking_uri else []),
               *protocol,
               *(["--lever", lever] if lever else [])]
-    for model, model_groups in groups.items():
-        seeds = dict((r, s) for s, r in members[model])
-        for group in model_groups:
-            label = ",".join(str(seeds[r]) for r in group)
-            if (model, label) in done:
-                print(f"{PROG}: {model} seeds {label}: skipped, already tracked in {track!r}",
-                      file=sys.stderr)
-                continue
-            print(f"{PROG}: {model} seeds {label}", file=sys.stderr)
-            out = args.out / model / f"ensemble-s{seeds[group[0]]}"
-            status = evaluate_cli.main(["--run-id", *group, *common, "--out", str(out)])
-            if status:
-                return status
+    for (model, label), group in planned.items():
+        if (model, label) in done:
+            print(f"{PROG}: {model} seeds {label}: skipped, already tracked in {track!r}",
+                  file=sys.stderr)
+            continue
+        print(f"{PROG}: {model} seeds {label}", file=sys.stderr)
+        out = args.out / model / f"ensemble-s{seeds[model][group[0]]}"
+        status = evaluate_cli.main(["--run-id", *group, *common, "--out", str(out)])
+        if status:
+            return status
     if not args.no_references:
         have = set() if tracked_runs is None else set(
             tracked_runs[(tracked_runs["status"] == "FINISHED")
