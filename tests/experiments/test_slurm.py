@@ -218,6 +218,19 @@ def _show(job: str, env: dict[str, str]) -> str:
                           text=True, check=True).stdout
 
 
+def _settled(job: str, env: dict[str, str], timeout: float = 120) -> str:
+    """``scontrol show job`` once the job has left the RUNNING and COMPLETING states."""
+    deadline = time.monotonic() + timeout
+    while True:
+        shown = _show(job, env)
+        state = next((f for f in shown.split() if f.startswith("JobState=")), "")
+        if state not in ("JobState=RUNNING", "JobState=COMPLETING", "JobState=CONFIGURING"):
+            return shown
+        if time.monotonic() > deadline:
+            return shown
+        time.sleep(0.5)
+
+
 def _wait_for_epoch(client: tr.MlflowClient, experiment: str, proc: subprocess.Popen,
                     timeout: float = 300) -> str:
     """The run id of the experiment's first run, once it has logged a training epoch."""
@@ -306,8 +319,11 @@ def test_a_job_signalled_before_its_time_limit_is_requeued_and_resumes(
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err[-4000:]
-    shown = _show(job, env)
-    assert "Restarts=1" in shown and "JobState=COMPLETED" in shown
+    # the sweep returns once submitit has read the job's result file; SLURM may still show the
+    # job RUNNING or COMPLETING for a few seconds after (its epilog, the accounting update)
+    shown = _settled(job, env)
+    fields = [f for f in shown.split() if f.startswith(("JobState=", "Restarts="))]
+    assert "Restarts=1" in fields and "JobState=COMPLETED" in fields, fields
     _assert_the_one_run_finished(client, "slurm-requeue", run_id)
 
 
