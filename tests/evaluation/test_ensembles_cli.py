@@ -141,3 +141,19 @@ def test_the_ensembles_are_evaluated_with_the_members_protocol(tiny_checkpoint,
     assert main(["--experiment", "fits", "--size", "2", "--tracking-uri", uri2, "--data",
                  str(data), "--out", str(other / "eval")]) == 2
     assert "different eval.trials_per_motion" in capsys.readouterr().err
+
+
+def test_the_run_cache_reads_each_run_once_and_passes_the_rest_through(
+        tiny_checkpoint, checkpoint_store, tmp_path: Path) -> None:
+    from dava_core.experiments.ensembles_cli import RunCache
+
+    uri, _, ids = _store(tmp_path, tiny_checkpoint, checkpoint_store)
+    client = tr.connect(uri)
+    reads: list[str] = []
+    real_get_run = client.get_run
+    client.get_run = lambda run_id: reads.append(run_id) or real_get_run(run_id)  # type: ignore
+    cached = RunCache(client)
+    first = cached.get_run(ids["0"])
+    assert cached.get_run(ids["0"]) is first and reads == [ids["0"]]
+    assert cached.get_run(ids["1"]).info.run_id == ids["1"] and len(reads) == 2
+    assert cached.get_experiment_by_name("fits").name == "fits"  # not cached, passed through
