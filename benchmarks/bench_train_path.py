@@ -35,7 +35,7 @@ exactly); ``-`` when it never does within the epochs.
 Usage: .venv/bin/python benchmarks/bench_train_path.py [--models active_layered ...]
        [--epochs 3] [--threads 1] [--paths before "no fill" today tbptt quick32
        "quick32 compiled"]
-       [--tbptt-steps 44]
+       [--tbptt-steps 44] [--until-target MAX_EPOCHS]
        (the datasets first: `make collect` writes data/quick.h5 and quick32's data/quick32.h5)
 """
 
@@ -104,8 +104,26 @@ def training_path(path: str):
         yield
 
 
-def run(name: str, path: str, epochs: int, tbptt_steps: int
-        ) -> tuple[EpochClock, int, dict[str, torch.Tensor]]:
+class StopAtTarget(EpochClock):
+    """:class:`EpochClock` that ends the fit at the first validation loss within 1% of
+    ``target``, or once the training seconds pass ``budget_s`` (the reference path's)."""
+
+    def __init__(self, target: float, budget_s: float) -> None:
+        super().__init__()
+        self.target, self.budget_s = target, budget_s
+
+    def on_validation_end(self, trainer, module) -> None:
+        super().on_validation_end(trainer, module)
+        # train_s is appended at the epoch's end, after validation: count this epoch's time
+        spent = sum(self.train_s) + time.perf_counter() - self._start - self._val_s
+        if trainer.sanity_checking:
+            return
+        if self.val_loss[-1] <= self.target * REACHED or spent >= self.budget_s:
+            trainer.should_stop = True
+
+
+def run(name: str, path: str, epochs: int, tbptt_steps: int,
+        clock: EpochClock | None = None) -> tuple[EpochClock, int, dict[str, torch.Tensor]]:
     with tempfile.TemporaryDirectory() as tmp:
         windows = [f"trainer.tbptt_steps={tbptt_steps}"] if path == "tbptt" else []
         preset = "quick32" if path.startswith("quick32") else "quick"
@@ -115,7 +133,7 @@ def run(name: str, path: str, epochs: int, tbptt_steps: int
         if not Path(cfg.data.path).exists():
             sys.exit(f"bench_train_path: no dataset at {cfg.data.path}; run `make collect` "
                      "(it writes data/quick.h5 and data/quick32.h5)")
-        clock = EpochClock()
+        clock = clock or EpochClock()
         with training_path(path):
             _, trainer = fit_from_config(cfg, Path(tmp), logger=False, callbacks=[clock])
         weights = {k: v.detach().clone() for k, v in trainer.lightning_module.state_dict().items()}
@@ -140,15 +158,26 @@ def main() -> None:
     ap.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS,
                     help="the first is the reference of the ratios")
     ap.add_argument("--tbptt-steps", type=int, default=44)
+    ap.add_argument("--until-target", type=int, metavar="MAX_EPOCHS",
+                    help="the other paths train up to MAX_EPOCHS epochs, stopping at the first "
+                         "validation loss within 1%% of the reference's last, or once they have "
+                         "trained as long as the reference: 's to loss' for a path slower per "
+                         "epoch to learn but faster per update (default: --epochs for every path)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     tidy_library_logging()
     print(f"quick preset (quick32: its 32x32 twin), {a.epochs} epochs per path, "
           f"{a.threads} torch thread(s), {torch.backends.cpu.get_cpu_capability()}")
     for name in a.models:
-        results = {p: run(name, p, a.epochs, a.tbptt_steps) for p in a.paths}
         ref = a.paths[0]
+        results = {ref: run(name, ref, a.epochs, a.tbptt_steps)}
         base_clock, steps, base_w = results[ref]
+        for p in a.paths[1:]:
+            if a.until_target:
+                stop = StopAtTarget(base_clock.val_loss[-1], sum(base_clock.train_s))
+                results[p] = run(name, p, a.until_target, a.tbptt_steps, stop)
+            else:
+                results[p] = run(name, p, a.epochs, a.tbptt_steps)
         target = base_clock.val_loss[-1]
         base_ups = steps / sum(base_clock.train_s)
         base_to = seconds_to(base_clock, target)
@@ -161,7 +190,7 @@ def main() -> None:
         for path, (clock, n, w) in results.items():
             ups = n / sum(clock.train_s)
             to = seconds_to(clock, target)
-            same = all(torch.equal(w[k], base_w[k]) for k in base_w)
+            same = n == steps and all(torch.equal(w[k], base_w[k]) for k in base_w)
             speed = f"{base_to / to:9.2f}" if to and base_to else f"{'-':>9s}"
             rel = clock.val_loss[-1] / target - 1
             print(f"  {path:16s} {n:7d} {ups:9.3f} {ups / base_ups:9.2f} "
