@@ -114,10 +114,10 @@ class StopAtTarget(EpochClock):
 
     def on_validation_end(self, trainer, module) -> None:
         super().on_validation_end(trainer, module)
+        if trainer.sanity_checking:  # before the first epoch
+            return
         # train_s is appended at the epoch's end, after validation: count this epoch's time
         spent = sum(self.train_s) + time.perf_counter() - self._start - self._val_s
-        if trainer.sanity_checking:
-            return
         if self.val_loss[-1] <= self.target * REACHED or spent >= self.budget_s:
             trainer.should_stop = True
 
