@@ -172,13 +172,10 @@ def main() -> None:
         ref = a.paths[0]
         results = {ref: run(name, ref, a.epochs, a.tbptt_steps)}
         base_clock, steps, base_w = results[ref]
-        for p in a.paths[1:]:
-            if a.until_target:
-                stop = StopAtTarget(base_clock.val_loss[-1], sum(base_clock.train_s))
-                results[p] = run(name, p, a.until_target, a.tbptt_steps, stop)
-            else:
-                results[p] = run(name, p, a.epochs, a.tbptt_steps)
         target = base_clock.val_loss[-1]
+        for p in a.paths[1:]:
+            stop = StopAtTarget(target, sum(base_clock.train_s)) if a.until_target else None
+            results[p] = run(name, p, a.until_target or a.epochs, a.tbptt_steps, stop)
         base_ups = steps / sum(base_clock.train_s)
         base_to = seconds_to(base_clock, target)
         print(f"\n{name}: {ref} makes {steps} updates; target validation joint loss "

@@ -224,9 +224,8 @@ def _settled(job: str, env: dict[str, str], timeout: float = 120) -> str:
     while True:
         shown = _show(job, env)
         state = next((f for f in shown.split() if f.startswith("JobState=")), "")
-        if state not in ("JobState=RUNNING", "JobState=COMPLETING", "JobState=CONFIGURING"):
-            return shown
-        if time.monotonic() > deadline:
+        settled = state not in ("JobState=RUNNING", "JobState=COMPLETING", "JobState=CONFIGURING")
+        if settled or time.monotonic() > deadline:
             return shown
         time.sleep(0.5)
 
