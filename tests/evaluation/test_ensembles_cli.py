@@ -157,3 +157,24 @@ def test_the_run_cache_reads_each_run_once_and_passes_the_rest_through(
     assert cached.get_run(ids["0"]) is first and reads == [ids["0"]]
     assert cached.get_run(ids["1"]).info.run_id == ids["1"] and len(reads) == 2
     assert cached.get_experiment_by_name("fits").name == "fits"  # not cached, passed through
+
+
+def test_a_whole_call_reads_each_member_run_once(tiny_checkpoint, checkpoint_store,
+                                                 tmp_path: Path, monkeypatch) -> None:
+    """The checks and every ensemble's evaluation share one cached client: dava-eval is called
+    as a library function with it, not through a command line that connects anew."""
+    uri, _, ids = _store(tmp_path, tiny_checkpoint, checkpoint_store)
+    reads: list[str] = []
+    real_connect = tr.connect
+
+    def counting_connect(*a, **kw):
+        client = real_connect(*a, **kw)
+        real_get_run = client.get_run
+        client.get_run = lambda run_id: reads.append(run_id) or real_get_run(run_id)
+        return client
+
+    monkeypatch.setattr(tr, "connect", counting_connect)
+    assert main(["--experiment", "fits", "--size", "2", "--tracking-uri", uri, "--out",
+                 str(tmp_path / "eval"), "--no-references", *SMALL]) == 0
+    members = [reads.count(r) for r in ids.values()]
+    assert members == [1, 1, 1, 1], members

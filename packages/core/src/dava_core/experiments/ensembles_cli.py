@@ -236,7 +236,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             continue
         print(f"{PROG}: {model} seeds {label}", file=sys.stderr)
         out = args.out / model / f"ensemble-s{seeds[model][group[0]]}"
-        status = evaluate_cli.main(["--run-id", *group, *common, "--out", str(out)])
+        status = evaluate_cli.evaluate_and_record(
+            evaluate_cli.parse_args(["--run-id", *group, *common, "--out", str(out)]), client)
         if status:
             return status
     if not args.no_references:
@@ -247,7 +248,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             if ref in have:
                 continue
             print(f"{PROG}: reference {ref}", file=sys.stderr)
-            status = evaluate_cli.main([*source, *common, "--out", str(args.out / ref)])
+            status = evaluate_cli.evaluate_and_record(
+                evaluate_cli.parse_args([*source, *common, "--out", str(args.out / ref)]),
+                client)
             if status:
                 return status
     # a lever's ensembles on the selection layouts: the lever table; else a Table I

@@ -101,21 +101,22 @@ def parse_layout_specs(specs: Sequence[str], motions: Sequence[str]
 
 
 def download_checkpoint(run_id: str, dst: Path, artifact_path: str | None = None,
-                        tracking_uri: str | None = None) -> Path:
+                        tracking_uri: str | None = None, client: Any = None) -> Path:
     """Fetch the checkpoint of MLflow run ``run_id`` into ``dst``; returns its local path.
 
     ``artifact_path`` None: the run's ``last.ckpt`` (searched through its artifact folders),
-    else its only ``.ckpt``.
+    else its only ``.ckpt``. ``client``: an open tracking client (default: one connected to
+    ``tracking_uri``).
     """
     from mlflow.exceptions import MlflowException
 
     try:
         from dava_core.experiments import tracking
-        client = tracking.connect(tracking.resolve_tracking_uri(tracking_uri))
+        client = client or tracking.connect(tracking.resolve_tracking_uri(tracking_uri))
         download = tracking.download_artifact
     except ImportError:  # orchestration helpers absent: a plain client on the given store
         from mlflow.tracking import MlflowClient
-        client = MlflowClient(tracking_uri)
+        client = client or MlflowClient(tracking_uri)
         download = MlflowClient.download_artifacts  # (client, run_id, path, dst), bar and all
     try:
         client.get_run(run_id)
@@ -201,12 +202,14 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def track_result(args: argparse.Namespace, result: EvalResult,
-                 source: tuple[str, str, dict[str, str]] | None = None) -> str:
+                 source: tuple[str, str, dict[str, str]] | None = None,
+                 client: Any = None) -> str:
     """Record ``result`` as a FINISHED run of ``args.track`` (see ``--track``); its id.
-    ``source``: :func:`source_tags` of ``args.run_id``, where the caller has it already."""
+    ``source``: :func:`source_tags` of ``args.run_id``, where the caller has it already;
+    ``client``: an open tracking client (default: one connected to ``args.tracking_uri``)."""
     from dava_core.experiments import tracking as tr
 
-    client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
+    client = client or tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
     model, seed, tags = ("expert", "0", {}) if args.expert else ("mean_plan", "0", {})
     if args.mean_plan is not None:  # the blind's plans are the dataset's: name it like a fit
         from dava_sim.dataset import array_checksum
@@ -289,7 +292,8 @@ def _horizons(specs: Sequence[str] | None, motions: Sequence[str]) -> dict[str, 
     return out
 
 
-def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, int]]:
+def _load_model(args: argparse.Namespace, tmp: Path, client: Any = None
+                ) -> tuple[Any, tuple[int, int]]:
     if args.expert:
         from dava_core.evaluation.expert_policy import ExpertPolicy
         return ExpertPolicy(), (64, 64)
@@ -312,7 +316,7 @@ def _load_model(args: argparse.Namespace, tmp: Path) -> tuple[Any, tuple[int, in
         for i, run_id in enumerate(args.run_id):
             (tmp / f"member{i}").mkdir()
             ckpts.append(download_checkpoint(run_id, tmp / f"member{i}", args.artifact_path,
-                                             args.tracking_uri))
+                                             args.tracking_uri, client))
     members = [load_policy(c, device=args.device, joint_dim=JOINT_DIM,
                            joint_feedback=args.joint_feedback, joint_input=args.joint_input)
                for c in ckpts]
@@ -342,8 +346,9 @@ def _collection_seed(args: argparse.Namespace) -> int:
         raise EvalInputError(f"--data {data}: {exc}") from None
 
 
-def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
-    """Check every input, then run the protocol (raises on bad input, before any trial)."""
+def evaluate_from_args(args: argparse.Namespace, client: Any = None) -> EvalResult:
+    """Check every input, then run the protocol (raises on bad input, before any trial).
+    ``client``: an open tracking client for ``--run-id``'s checkpoints (default: a new one)."""
     unknown = [m for m in args.motions if m not in MOTIONS]
     if unknown:
         raise EvalInputError(f"unknown motion(s) {unknown}; valid motions: {', '.join(MOTIONS)}")
@@ -380,7 +385,7 @@ def evaluate_from_args(args: argparse.Namespace) -> EvalResult:
                              collection_seed=_collection_seed(args))
     horizons = _horizons(args.horizon, motions)
     with tempfile.TemporaryDirectory(prefix="dava-eval-") as tmp:
-        policy, image_size = _load_model(args, Path(tmp))
+        policy, image_size = _load_model(args, Path(tmp), client)
     if args.mean_plan is not None:  # every asked motion needs its plan, before any trial
         missing = [m for m in motions if m not in policy.plans]
         if missing:
@@ -419,10 +424,15 @@ def ensemble_groups(client: Any, run_ids: Sequence[str], size: int) -> list[list
     return [ordered[i:i + size] for i in range(0, len(ordered), size)]
 
 
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """dava-eval's command line as a namespace: what :func:`evaluate_and_record` takes."""
+    return _build_parser().parse_args(argv)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _build_parser().parse_args(argv)
+    args = parse_args(argv)
     if args.ensemble_size is None:
-        return _main_one(args)
+        return evaluate_and_record(args)
     if not args.run_id:
         print("dava-eval: error: --ensemble-size splits --run-id's runs; give --run-id",
               file=sys.stderr)
@@ -441,15 +451,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         sub = argparse.Namespace(**{**vars(args), "run_id": group,
                                     "out": args.out / f"ensemble-s{seed}"})
         print(f"dava-eval: ensemble of runs {' '.join(r[:8] for r in group)} (seed {seed})")
-        status = _main_one(sub)
+        status = evaluate_and_record(sub, client)
         if status:
             return status
     return 0
 
 
-def _main_one(args: argparse.Namespace) -> int:
+def evaluate_and_record(args: argparse.Namespace, client: Any = None) -> int:
+    """Evaluate one policy (one run, an ensemble of runs, a checkpoint or a reference) as
+    :func:`main` does, print its counts and, with ``args.track``, record it; the exit status.
+    ``client``: an open tracking client to reuse (a caller that has read the runs already);
+    default: one connected to ``args.tracking_uri`` where a run or ``--track`` needs it."""
     from dava_core.evaluation.policy import CheckpointError
-    if args.track:  # the store must take the result: checked before any trial runs
+    if args.track and client is None:  # the store must take the result: checked before trials
         from dava_core.experiments import tracking as tr
         try:
             client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
@@ -464,7 +478,7 @@ def _main_one(args: argparse.Namespace) -> int:
             print(f"dava-eval: error: {exc}", file=sys.stderr)
             return 2
     try:
-        result = evaluate_from_args(args)
+        result = evaluate_from_args(args, client)
     except (CheckpointError, LayoutError, EvalInputError) as exc:
         print(f"dava-eval: error: {exc}", file=sys.stderr)
         return 2
@@ -475,7 +489,7 @@ def _main_one(args: argparse.Namespace) -> int:
     if args.track:
         from dava_core.experiments.tracking import TrackingError
         try:
-            run_id = track_result(args, result, source)
+            run_id = track_result(args, result, source, client)
         except TrackingError as exc:
             print(f"dava-eval: error: {exc} (the results above are in {args.out})",
                   file=sys.stderr)
