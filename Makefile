@@ -88,6 +88,8 @@ DATA_quick32_target_e200 = $(DATA_quick32)
 DATA_quick32_target_e400 = $(DATA_quick32)
 TABLE_COLLECT = $(or $(COLLECT_$(TABLE_PRESET)),--out "$$home/$(DATA)")
 TABLE_DATA = "$$home/$(or $(DATA_$(TABLE_PRESET)),$(DATA))"
+# named after the dataset, not the preset: presets that share a dataset share its sheet
+TABLE_SHEET = "$$home/reports/dataset/contact_sheet_$(basename $(notdir $(or $(DATA_$(TABLE_PRESET)),$(DATA)))).png"
 
 # The contact sheet and the report are drawn after the sweep: written before it, a regenerated
 # (tracked) figure would make every run's provenance read "dirty".
@@ -96,7 +98,7 @@ table: install
 	$(BIN)/dava-collect $(TABLE_COLLECT) --skip-existing --quiet || exit $$?; \
 	$(BIN)/dava-train --multirun --config-dir sweeps --config-name table1 \
 	  experiment=$(TABLE_PRESET) seed=$(SEEDS) $(TABLE_OVERRIDES); status=$$?; \
-	$(BIN)/dava-view $(TABLE_DATA) --sheet "$$home/reports/dataset/contact_sheet_$(TABLE_PRESET).png" || exit $$?; \
+	$(BIN)/dava-view $(TABLE_DATA) --sheet $(TABLE_SHEET) || exit $$?; \
 	$(BIN)/dava-report --experiment $(TABLE_EXPERIMENT) || exit $$?; \
 	echo "dava: Table I at $$home/reports/$(TABLE_EXPERIMENT)/success_rates.md (.csv, .tex, learning_curves.png)"; \
 	if [ -n "$(ENSEMBLE)" ]; then \
