@@ -87,9 +87,10 @@ DATA_quick32_target = $(DATA_quick32)
 DATA_quick32_target_e200 = $(DATA_quick32)
 DATA_quick32_target_e400 = $(DATA_quick32)
 TABLE_COLLECT = $(or $(COLLECT_$(TABLE_PRESET)),--out "$$home/$(DATA)")
-TABLE_DATA = "$$home/$(or $(DATA_$(TABLE_PRESET)),$(DATA))"
+TABLE_DATASET = $(or $(DATA_$(TABLE_PRESET)),$(DATA))
+TABLE_DATA = "$$home/$(TABLE_DATASET)"
 # named after the dataset, not the preset: presets that share a dataset share its sheet
-TABLE_SHEET = "$$home/reports/dataset/contact_sheet_$(basename $(notdir $(or $(DATA_$(TABLE_PRESET)),$(DATA)))).png"
+TABLE_SHEET = "$$home/reports/dataset/contact_sheet_$(basename $(notdir $(TABLE_DATASET))).png"
 
 # The contact sheet and the report are drawn after the sweep: written before it, a regenerated
 # (tracked) figure would make every run's provenance read "dirty".

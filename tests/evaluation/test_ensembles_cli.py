@@ -36,6 +36,13 @@ def _store(tmp_path: Path, tiny_checkpoint: Path, make_store,
 SMALL = ["--motions", "picking", "--trials", "1", "--horizon", "2"]
 
 
+def _count_reads(client, reads: list[str]):
+    """``client`` with ``get_run`` appending each run id it reads to ``reads``."""
+    real_get_run = client.get_run
+    client.get_run = lambda run_id: reads.append(run_id) or real_get_run(run_id)
+    return client
+
+
 def test_fits_become_disjoint_ensembles_with_the_references_and_a_rerun_skips_them(
         tiny_checkpoint, checkpoint_store, tmp_path: Path, capsys) -> None:
     uri, data, ids = _store(tmp_path, tiny_checkpoint, checkpoint_store)
@@ -145,14 +152,9 @@ def test_the_ensembles_are_evaluated_with_the_members_protocol(tiny_checkpoint,
 
 def test_the_run_cache_reads_each_run_once_and_passes_the_rest_through(
         tiny_checkpoint, checkpoint_store, tmp_path: Path) -> None:
-    from dava_core.experiments.ensembles_cli import RunCache
-
     uri, _, ids = _store(tmp_path, tiny_checkpoint, checkpoint_store)
-    client = tr.connect(uri)
     reads: list[str] = []
-    real_get_run = client.get_run
-    client.get_run = lambda run_id: reads.append(run_id) or real_get_run(run_id)  # type: ignore
-    cached = RunCache(client)
+    cached = tr.RunCache(_count_reads(tr.connect(uri), reads))
     first = cached.get_run(ids["0"])
     assert cached.get_run(ids["0"]) is first and reads == [ids["0"]]
     assert cached.get_run(ids["1"]).info.run_id == ids["1"] and len(reads) == 2
@@ -166,14 +168,8 @@ def test_a_whole_call_reads_each_member_run_once(tiny_checkpoint, checkpoint_sto
     uri, _, ids = _store(tmp_path, tiny_checkpoint, checkpoint_store)
     reads: list[str] = []
     real_connect = tr.connect
-
-    def counting_connect(*a, **kw):
-        client = real_connect(*a, **kw)
-        real_get_run = client.get_run
-        client.get_run = lambda run_id: reads.append(run_id) or real_get_run(run_id)
-        return client
-
-    monkeypatch.setattr(tr, "connect", counting_connect)
+    monkeypatch.setattr(tr, "connect", lambda *a, **kw: _count_reads(real_connect(*a, **kw),
+                                                                     reads))
     assert main(["--experiment", "fits", "--size", "2", "--tracking-uri", uri, "--out",
                  str(tmp_path / "eval"), "--no-references", *SMALL]) == 0
     members = [reads.count(r) for r in ids.values()]

@@ -27,7 +27,6 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import pandas as pd
 
@@ -83,24 +82,6 @@ def check_track(done: dict[tuple[str, str], frozenset[str]], planned: dict[tuple
             f"model and seeds (first: {model} seeds {seeds}, members "
             f"{' '.join(sorted(r[:8] for r in done[clash[0]]))}); give another --track, or "
             "delete or rename those runs (the MLflow UI)")
-
-
-class RunCache:
-    """A tracking client whose ``get_run`` reads each run once: the checks before the first
-    trial read every member's tags and params several times (groups, model, dataset,
-    protocol). Everything else goes to the wrapped client."""
-
-    def __init__(self, client: tr.MlflowClient) -> None:
-        self._client = client
-        self._runs: dict[str, Any] = {}
-
-    def get_run(self, run_id: str):
-        if run_id not in self._runs:
-            self._runs[run_id] = self._client.get_run(run_id)
-        return self._runs[run_id]
-
-    def __getattr__(self, name: str):
-        return getattr(self._client, name)
 
 
 def _dataset(client: tr.MlflowClient, run_ids: Sequence[str]) -> Path:
@@ -189,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     track = args.track or f"{args.experiment}-ensemble{args.size}"
     lever = f"{args.lever}_ensemble{args.size}" if args.lever else None
     try:
-        client = RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
+        client = tr.RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
         members = member_runs(load_runs(client, args.experiment), args.lever)
         if args.models:
             unknown = sorted(set(args.models) - set(members))

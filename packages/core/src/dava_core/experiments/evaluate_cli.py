@@ -439,7 +439,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from dava_core.experiments import tracking as tr
     try:  # every group is checked before the first trial runs
-        client = tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
+        client = tr.RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
         groups = ensemble_groups(client, args.run_id, args.ensemble_size)
         for group in groups:
             source_tags(client, group)

@@ -251,6 +251,24 @@ def download_artifact(client: MlflowClient, run_id: str, path: str, dst: str) ->
             os.environ[key] = before
 
 
+class RunCache:
+    """A tracking client whose ``get_run`` reads each run once, for commands that read FINISHED
+    runs' tags and params several times (dava-ensembles' and dava-eval's checks before the
+    first trial, then the evaluation). Everything else goes to the wrapped client."""
+
+    def __init__(self, client: MlflowClient) -> None:
+        self._client = client
+        self._runs: dict[str, Any] = {}
+
+    def get_run(self, run_id: str):
+        if run_id not in self._runs:
+            self._runs[run_id] = self._client.get_run(run_id)
+        return self._runs[run_id]
+
+    def __getattr__(self, name: str):
+        return getattr(self._client, name)
+
+
 def connect(uri: str | None = None, check: bool = True, timeout_s: float = 3.0) -> MlflowClient:
     """A client on the resolved store, checked (:func:`check_tracking_uri`) and initialised
     (a fresh sqlite file gets its tables here, under retry)."""
