@@ -330,6 +330,38 @@ def test_lever_table_from_tagged_runs(tracking_uri: str, tmp_path: Path, capsys)
     assert "give --levers too" in capsys.readouterr().err
 
 
+def test_lever_table_compares_each_model_with_active_layered_under_the_same_lever(
+        tracking_uri: str, tmp_path: Path) -> None:
+    """A lever applied to several models: every other model's row says where it stands
+    against Active+Layered under that lever (not under another lever, not the reference)."""
+    client = tr.connect(tracking_uri)
+    counts = {("tool", "active_layered"): (27, 20, 20), ("tool", "passive_layered"): (8, 19, 21),
+              ("other", "passive_layered"): (30, 30, 30), ("tool", "mean_plan"): (12, 12, 12)}
+    for (lever, model), ks in counts.items():
+        cell = cells.open_cell(client, "levm", model=model, seed=0, cfg={"lever": lever},
+                               extra_tags={tr.TAG_LAYOUT_SET: "selection", tr.TAG_LEVER: lever})
+        tr.log_metrics(client, cell.run_id, tr.success_metrics(
+            {m: (k, 30) for m, k in zip(tr.MOTIONS, ks, strict=True)}))
+        cells.finish_run(client, cell.run_id)
+    out = tmp_path / "reports"
+    assert report.main(["--experiment", "levm", "--levers", "--out", str(out),
+                        "--tracking-uri", tracking_uri]) == 0
+    frame = pd.read_csv(out / "levm-levers" / "levers.csv").set_index(["lever", "model",
+                                                                       "motion"])
+    pick = frame.loc[("tool", "passive_layered", "picking")]
+    assert pick["vs_al"] == "below A+L" and pick["p_below_al"] < 1e-4  # 8/30 against 27/30
+    assert pick["diff_vs_al"] == pytest.approx(8 / 30 - 27 / 30)
+    assert pick["diff_vs_al_low"] < pick["diff_vs_al"] < pick["diff_vs_al_high"] < 0
+    assert frame.loc[("tool", "passive_layered", "dragging"), "vs_al"] == "≈ A+L"  # 19 vs 20
+    # no Active+Layered run under "other"; A+L itself and the reference are not compared
+    for key in (("other", "passive_layered", "picking"), ("tool", "active_layered", "picking"),
+                ("tool", "mean_plan", "picking")):
+        assert pd.isna(frame.loc[key, "vs_al"]), key
+    md = (out / "levm-levers" / "levers.md").read_text()
+    assert "| tool | Passive+Layered | picking | 0 | 8/30 | 8/30 |" in md
+    assert "below A+L (-63%, p " in md
+
+
 def _trials(successes: dict[str, list[bool]], shift: float = 0.0) -> pd.DataFrame:
     """A trials.csv frame: trial i of a motion stands at layout x = i (+ shift: other layouts)."""
     return pd.DataFrame([dict(motion=m, trial=i, success=ok,

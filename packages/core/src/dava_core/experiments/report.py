@@ -692,7 +692,9 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
     ``layout_set`` (FINISHED, with success metrics; the newest per lever, model and seed):
     per-seed counts, the pooled count, and against the ``baseline`` lever of the same model
     the difference of the pooled rates, its Newcombe interval and one-sided Fisher p-values
-    (``above``/``below`` at p < 0.05, else ``≈``). :func:`with_baseline_runs` composes the
+    (``above``/``below`` at p < 0.05, else ``≈``), and against Active+Layered under the same
+    lever the same test (``vs_al``, ``p_above_al``: p of "this model's rate is higher",
+    ``p_below_al``; the other models' rows). :func:`with_baseline_runs` composes the
     baseline from named runs first. ``records`` (:func:`read_records`) adds the rows of
     (lever, model) pairs this store has no run of, from earlier lever tables: column
     ``source`` says which rows are the store's (``store``) and which a record's (its path)."""
@@ -756,6 +758,15 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
             kb, nb = blinds[motion][0].count, blinds[motion][0].trials
             pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
             row.update(p_above_blind=pa, p_below_blind=pb, vs_blind=_verdict(pa, pb, "blind"))
+        # under one lever, the models against each other: what Table I's A+L column asks,
+        # on the selection layouts (a lever applied alike to several models)
+        al = pooled.get((lever, PROPOSED, motion))
+        if al is not None and model != PROPOSED and model not in REFERENCES:
+            ka, na = al.count, al.trials
+            lo, hi = newcombe_interval(k, n, ka, na)
+            pa, pb = one_sided_p(k, n, ka, na), one_sided_p(ka, na, k, n)
+            row.update(diff_vs_al=k / n - ka / na, diff_vs_al_low=lo, diff_vs_al_high=hi,
+                       p_above_al=pa, p_below_al=pb, vs_al=_verdict(pa, pb, "A+L"))
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -1077,6 +1088,10 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
             (f"{r.vs_blind} (p {_p_text(min(r.p_above_blind, r.p_below_blind))})")
             if isinstance(getattr(r, "vs_blind", None), str) else EMPTY
             for r in frame.itertuples()],
+        "vs Active+Layered, same lever": [
+            (f"{r.vs_al} ({r.diff_vs_al:+.0%}, p {_p_text(min(r.p_above_al, r.p_below_al))})")
+            if isinstance(getattr(r, "vs_al", None), str) else EMPTY
+            for r in frame.itertuples()],
         "failures (pooled)": frame["failures"].replace("", EMPTY),
     }).set_index("lever")
     runs, trained_by = with_source_training(client, runs, lever_run_ids(frame))
@@ -1112,8 +1127,9 @@ def write_lever_table(client: MlflowClient, experiment: str, out: Path,
           "lever of the same model: the difference of the pooled rates with its 95% Newcombe "
           f"interval, `above`/`below` at one-sided Fisher p < {ALPHA}, `≈` otherwise; against "
           "the blind reference (`mean_plan`: the baseline lever's, else this store's only one, "
-          "else the table's only one) the same test, with the smaller one-sided p. A lever is "
-          "taken only when it holds over three seeds.", "",
+          "else the table's only one) the same test, with the smaller one-sided p; against "
+          "Active+Layered under the same lever (the other models' rows) the same test and the "
+          "difference of the rates. A lever is taken only when it holds over three seeds.", "",
           _md_table(table), "",
           *([f"`(record)`: not this store's runs; the counts, run ids and commits of an "
              f"earlier lever table ({', '.join(sorted(set(frame.loc[from_record, 'source'])))}"
