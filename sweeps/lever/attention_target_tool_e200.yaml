@@ -6,8 +6,8 @@
 # ensemble3/): the loss gives every attention model what the active query was to find unaided
 # (the paper's picking gap, 27 against at most 3 of 30). Without the bottle target, picking
 # measures whether a model's attention finds the bottle by itself; the handle target stays,
-# since the drag needs the tool and it tells nothing about the bottle. Run for every model with
-# two heads or more (Active+Layered, Passive+Layered, FCN Attention) alike.
+# since the drag needs the tool and it tells nothing about the bottle. Run alike for the three
+# models that are level on picking there (Active+Layered, Passive+Layered, FCN Attention).
 defaults:
   - /recipe/shared/attention_target@_here_
 model:
