@@ -280,6 +280,17 @@ def _verdict(p_above: float, p_below: float, what: str) -> str:
     return f"≈ {what}"  # indistinguishable at ALPHA (one-sided, either way)
 
 
+def versus(k: int, n: int, k2: int, n2: int, key: str, label: str) -> dict[str, object]:
+    """Rate k/n against k2/n2 as columns suffixed ``key``: ``diff_vs_<key>`` with its Newcombe
+    interval (``_low``, ``_high``), ``p_above_<key>`` / ``p_below_<key>`` (one-sided Fisher)
+    and the verdict ``vs_<key>`` (``above <label>``, ``below <label>`` or ``≈ <label>``)."""
+    lo, hi = newcombe_interval(k, n, k2, n2)
+    pa, pb = one_sided_p(k, n, k2, n2), one_sided_p(k2, n2, k, n)
+    return {f"diff_vs_{key}": k / n - k2 / n2, f"diff_vs_{key}_low": lo,
+            f"diff_vs_{key}_high": hi, f"p_above_{key}": pa, f"p_below_{key}": pb,
+            f"vs_{key}": _verdict(pa, pb, label)}
+
+
 def comparison_frame(cells: dict[str, dict[str, Cell | None]]) -> pd.DataFrame:
     """One row per (motion, model) with counts pooled over seeds: against the blind reference
     (``p_above_blind``: one-sided Fisher p of "the model's rate is higher"; ``p_below_blind``
@@ -299,17 +310,10 @@ def comparison_frame(cells: dict[str, dict[str, Cell | None]]) -> pd.DataFrame:
                                           count=k, trials=n, rate=k / n)
             if blind is not None:
                 kb, nb = blind
-                lo, hi = newcombe_interval(k, n, kb, nb)
-                pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
-                row.update(blind_count=kb, blind_trials=nb, diff_vs_blind=k / n - kb / nb,
-                           diff_vs_blind_low=lo, diff_vs_blind_high=hi, p_above_blind=pa,
-                           p_below_blind=pb, vs_blind=_verdict(pa, pb, "blind"))
+                row.update(blind_count=kb, blind_trials=nb,
+                           **versus(k, n, kb, nb, "blind", "blind"))
             if al is not None and model != PROPOSED:
-                ka, na = sum(al.counts), sum(al.trials)
-                lo, hi = newcombe_interval(k, n, ka, na)
-                pa, pb = one_sided_p(k, n, ka, na), one_sided_p(ka, na, k, n)
-                row.update(diff_vs_al=k / n - ka / na, diff_vs_al_low=lo, diff_vs_al_high=hi,
-                           p_above_al=pa, p_below_al=pb, vs_al=_verdict(pa, pb, "A+L"))
+                row.update(versus(k, n, sum(al.counts), sum(al.trials), "al", "A+L"))
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -762,11 +766,7 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
         # on the selection layouts (a lever applied alike to several models)
         al = pooled.get((lever, PROPOSED, motion))
         if al is not None and model != PROPOSED and model not in REFERENCES:
-            ka, na = al.count, al.trials
-            lo, hi = newcombe_interval(k, n, ka, na)
-            pa, pb = one_sided_p(k, n, ka, na), one_sided_p(ka, na, k, n)
-            row.update(diff_vs_al=k / n - ka / na, diff_vs_al_low=lo, diff_vs_al_high=hi,
-                       p_above_al=pa, p_below_al=pb, vs_al=_verdict(pa, pb, "A+L"))
+            row.update(versus(k, n, al.count, al.trials, "al", "A+L"))
         rows.append(row)
     return pd.DataFrame(rows)
 
