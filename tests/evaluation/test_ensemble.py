@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -174,3 +175,44 @@ def test_ensemble_size_evaluates_disjoint_ensembles_ordered_by_seed(tiny_checkpo
     assert sorted((r.data.tags[tr.TAG_SEED], r.data.tags[tr.TAG_ENSEMBLE_SEEDS],
                    r.data.tags["dava.source_run"]) for r in tracked) == [
         ("1", "1,3", f"{runs[1]} {runs[3]}"), ("5", "5,7", f"{runs[5]} {runs[7]}")]
+
+
+def test_each_evaluates_every_run_alone_and_refuses_a_repeated_seed_first(tiny_checkpoint,
+                                                                          checkpoint_store,
+                                                                          tmp_path: Path,
+                                                                          capsys) -> None:
+    """--each over runs of two models: one evaluation and one tracked run per source run, in
+    <out>/<model>-s<seed>/, each tagged with its own source run (not an ensemble); two runs of
+    one model and seed, or --each with --ensemble-size, are refused before any trial."""
+    from dava_core.experiments import tracking as tr
+
+    uri, data, client, exp = checkpoint_store(tmp_path, "src")
+    runs = {}
+    for seed, model in ((2, "active_layered"), (0, "active_layered"), (0, "vanilla_fcn"),
+                        (2, "active_layered")):
+        run = client.create_run(exp, tags={tr.TAG_MODEL: model, tr.TAG_SEED: str(seed)})
+        client.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
+        runs.setdefault((model, seed), []).append(run.info.run_id)
+    common = ["--layout-set", "selection", "--data", str(data), "--motions", "picking",
+              "--trials", "1", "--horizon", "2", "--videos", "0", "--quiet",
+              "--tracking-uri", uri, "--track", "lev", "--lever", "base"]
+    out = tmp_path / "eval"
+    (a2, a2_again), (a0,), (v0,) = (runs[("active_layered", 2)], runs[("active_layered", 0)],
+                                    runs[("vanilla_fcn", 0)])
+    for argv, message in (([a2, a0, a2_again, "--each"], "more than one run of active_layered "
+                                                          "seed 2"),
+                          ([a2, a0, "--each", "--ensemble-size", "2"], "not both")):
+        assert main(["--run-id", *argv, *common, "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err
+    assert not out.exists() and client.get_experiment_by_name("lev") is None
+
+    assert main(["--run-id", a2, v0, a0, "--each", *common, "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["active_layered-s0", "active_layered-s2",
+                                                     "vanilla_fcn-s0"]
+    assert all((out / d / "trials.csv").is_file() for d in os.listdir(out))
+    tracked = client.search_runs([client.get_experiment_by_name("lev").experiment_id])
+    assert sorted((r.data.tags[tr.TAG_MODEL], r.data.tags[tr.TAG_SEED],
+                   r.data.tags["dava.source_run"], r.data.tags.get(tr.TAG_ENSEMBLE_SEEDS, ""),
+                   r.data.tags[tr.TAG_LEVER]) for r in tracked) == sorted([
+        ("active_layered", "0", a0, "", "base"), ("active_layered", "2", a2, "", "base"),
+        ("vanilla_fcn", "0", v0, "", "base")])

@@ -18,6 +18,9 @@
     dava-eval --run-id R0 R1 ... R8 --ensemble-size 3 --track levers-quick --lever L ...
         # nine runs as three disjoint ensembles of three (by seed: 0-2, 3-5, 6-8), one after
         # the other, each in <out>/ensemble-s<first seed>/ and tracked as its own run
+    dava-eval --run-id R0 R1 R2 --each --layout-set selection --data data/quick32.h5 \
+        --track levers-quick --lever L  # each run alone (<out>/<model>-s<seed>/, one run each):
+                                        # a table's fits on the selection set as a baseline
 
 Writes ``<out>/trials.csv`` (one row per trial), ``<out>/metrics.json``
 (``success/<motion>/{count,trials,rate}``), ``<out>/videos/<motion>_trial<k>.mp4`` for the
@@ -163,6 +166,10 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="split --run-id's runs, ordered by seed, into disjoint ensembles of K "
                         "and evaluate each (in <out>/ensemble-s<first seed>/; with --track, "
                         "one run each): the seeds of an ensemble lever")
+    p.add_argument("--each", action="store_true",
+                   help="evaluate every --run-id's run on its own, ordered by seed (in "
+                        "<out>/<model>-s<seed>/; with --track, one run each): e.g. a table's "
+                        "fits on the selection layouts as a lever's baseline")
     p.add_argument("--artifact-path", help="checkpoint path inside the run (default: last.ckpt)")
     p.add_argument("--tracking-uri", help="MLflow store (default: the repo's sqlite file)")
     p.add_argument("--layouts", nargs="+", metavar="[MOTION=]FILE",
@@ -402,15 +409,22 @@ def evaluate_from_args(args: argparse.Namespace, client: Any = None) -> EvalResu
 def ensemble_groups(client: Any, run_ids: Sequence[str], size: int) -> list[list[str]]:
     """``run_ids`` ordered by their runs' seeds and cut into disjoint groups of ``size``:
     ensembles that share no member, so their results are independent samples."""
+    if size < 2:
+        raise EvalInputError(f"--ensemble-size {size}: an ensemble has at least 2 members "
+                             "(--each evaluates every run on its own)")
+    if len(run_ids) % size or not run_ids:
+        raise EvalInputError(f"--ensemble-size {size}: give a multiple of {size} runs (got "
+                             f"{len(run_ids)})")
+    ordered = by_seed(client, run_ids)
+    return [ordered[i:i + size] for i in range(0, len(ordered), size)]
+
+
+def by_seed(client: Any, run_ids: Sequence[str]) -> list[str]:
+    """``run_ids`` ordered by their runs' integer ``dava.seed`` tags (refused without one)."""
     from mlflow.exceptions import MlflowException
 
     from dava_core.experiments import tracking as tr
 
-    if size < 2:
-        raise EvalInputError(f"--ensemble-size {size}: an ensemble has at least 2 members")
-    if len(run_ids) % size or not run_ids:
-        raise EvalInputError(f"--ensemble-size {size}: give a multiple of {size} runs (got "
-                             f"{len(run_ids)})")
     seeds = {}
     for run_id in run_ids:
         try:
@@ -420,8 +434,7 @@ def ensemble_groups(client: Any, run_ids: Sequence[str], size: int) -> list[list
         if not seed.lstrip("-").isdigit():
             raise EvalInputError(f"--run-id {run_id}: no integer seed tag ({tr.TAG_SEED})")
         seeds[run_id] = int(seed)
-    ordered = sorted(run_ids, key=lambda r: seeds[r])
-    return [ordered[i:i + size] for i in range(0, len(ordered), size)]
+    return sorted(run_ids, key=lambda r: seeds[r])
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -431,26 +444,34 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
-    if args.ensemble_size is None:
+    if args.ensemble_size is None and not args.each:
         return evaluate_and_record(args)
+    flag = "--each" if args.each else "--ensemble-size"
+    if args.each and args.ensemble_size is not None:
+        print("dava-eval: error: give --each or --ensemble-size, not both", file=sys.stderr)
+        return 2
     if not args.run_id:
-        print("dava-eval: error: --ensemble-size splits --run-id's runs; give --run-id",
+        print(f"dava-eval: error: {flag} splits --run-id's runs; give --run-id",
               file=sys.stderr)
         return 2
     from dava_core.experiments import tracking as tr
     try:  # every group is checked before the first trial runs
         client = tr.RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
-        groups = ensemble_groups(client, args.run_id, args.ensemble_size)
-        for group in groups:
-            source_tags(client, group)
+        groups = ([[r] for r in by_seed(client, args.run_id)] if args.each
+                  else ensemble_groups(client, args.run_id, args.ensemble_size))
+        named = [source_tags(client, group)[:2] for group in groups]
+        twice = sorted({f"{m} seed {sd}" for m, sd in named if named.count((m, sd)) > 1})
+        if twice:  # their results would overwrite each other's folder (and row)
+            raise EvalInputError(f"--run-id: more than one run of {', '.join(twice)}")
     except (tr.TrackingError, EvalInputError) as exc:
         print(f"dava-eval: error: {exc}", file=sys.stderr)
         return 2
     for group in groups:
-        seed = source_tags(client, group)[1]
-        sub = argparse.Namespace(**{**vars(args), "run_id": group,
-                                    "out": args.out / f"ensemble-s{seed}"})
-        print(f"dava-eval: ensemble of runs {' '.join(r[:8] for r in group)} (seed {seed})")
+        model, seed = source_tags(client, group)[:2]
+        folder = f"{model}-s{seed}" if args.each else f"ensemble-s{seed}"
+        sub = argparse.Namespace(**{**vars(args), "run_id": group, "out": args.out / folder})
+        what = "run" if args.each else "ensemble of runs"
+        print(f"dava-eval: {what} {' '.join(r[:8] for r in group)} ({model}, seed {seed})")
         status = evaluate_and_record(sub, client)
         if status:
             return status
