@@ -466,8 +466,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (tr.TrackingError, EvalInputError) as exc:
         print(f"dava-eval: error: {exc}", file=sys.stderr)
         return 2
-    for group in groups:
-        model, seed = source_tags(client, group)[:2]
+    for group, (model, seed) in zip(groups, named, strict=True):
         folder = f"{model}-s{seed}" if args.each else f"ensemble-s{seed}"
         sub = argparse.Namespace(**{**vars(args), "run_id": group, "out": args.out / folder})
         what = "run" if args.each else "ensemble of runs"
