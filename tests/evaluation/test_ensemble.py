@@ -216,3 +216,50 @@ def test_each_evaluates_every_run_alone_and_refuses_a_repeated_seed_first(tiny_c
                    r.data.tags[tr.TAG_LEVER]) for r in tracked) == sorted([
         ("active_layered", "0", a0, "", "base"), ("active_layered", "2", a2, "", "base"),
         ("vanilla_fcn", "0", v0, "", "base")])
+
+
+def test_runs_of_an_experiment_resolve_to_its_newest_fits_of_the_lever_asked(
+        tiny_checkpoint, checkpoint_store, tmp_path: Path, capsys) -> None:
+    """--runs-of E: the newest FINISHED training run per model and seed (no tracked
+    evaluation, no superseded fit), narrowed by --model/--seeds/--of-lever; a model and seed
+    fitted under two levers, a missing seed, or a narrowing flag without --runs-of are refused
+    before any trial."""
+    from dava_core.experiments import tracking as tr
+
+    uri, data, client, exp = checkpoint_store(tmp_path, "fits")
+
+    def fit(model: str, seed: int, lever: str, source: str = "") -> str:
+        tags = {tr.TAG_MODEL: model, tr.TAG_SEED: str(seed), tr.TAG_LEVER: lever,
+                **({tr.TAG_SOURCE_RUN: source} if source else {})}
+        run = client.create_run(exp, tags=tags)
+        if not source:
+            client.log_artifact(run.info.run_id, str(tiny_checkpoint), "checkpoints")
+        client.set_terminated(run.info.run_id, status="FINISHED")
+        return run.info.run_id
+
+    old_a2 = fit("active_layered", 2, "L")
+    a0, a2, v0 = fit("active_layered", 0, "L"), fit("active_layered", 2, "L"), \
+        fit("vanilla_fcn", 0, "L")
+    fit("active_layered", 0, "M")
+    fit("active_layered", 1, "L", source=a0)  # a tracked evaluation: owns no checkpoint
+    common = ["--runs-of", "fits", "--layout-set", "selection", "--data", str(data),
+              "--motions", "picking", "--trials", "1", "--horizon", "2", "--videos", "0",
+              "--quiet", "--tracking-uri", uri]
+    out = tmp_path / "eval"
+    for extra, message in ((["--model", "active_layered"], "several levers ('L', 'M')"),
+                           (["--of-lever", "L", "--seeds", "0", "1"],
+                            "no finished fit of active_layered seed 1, vanilla_fcn seed 1")):
+        assert main([*common, *extra, "--each", "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--run-id", a0, "--model", "active_layered"])
+    assert "narrow --runs-of" in capsys.readouterr().err
+    assert not out.exists()
+
+    assert main([*common, "--of-lever", "L", "--each", "--out", str(out), "--track", "lev",
+                 "--lever", "base"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["active_layered-s0", "active_layered-s2",
+                                                     "vanilla_fcn-s0"]
+    tracked = client.search_runs([client.get_experiment_by_name("lev").experiment_id])
+    sources = sorted(r.data.tags["dava.source_run"] for r in tracked)
+    assert sources == sorted([a0, a2, v0]) and old_a2 not in sources

@@ -21,6 +21,10 @@
     dava-eval --run-id R0 R1 R2 --each --layout-set selection --data data/quick32.h5 \
         --track levers-quick --lever L  # each run alone (<out>/<model>-s<seed>/, one run each):
                                         # a table's fits on the selection set as a baseline
+    dava-eval --runs-of table1-quick32_target_e200 --model passive_layered fcn_attention \
+        --seeds 0 1 2 --each --layout-set selection --data data/quick32.h5 \
+        --track levers-quick --lever attention_target_e200   # the same, by experiment and model
+        # (the newest FINISHED fit per model and seed; --of-lever L: a lever's fits)
 
 Writes ``<out>/trials.csv`` (one row per trial), ``<out>/metrics.json``
 (``success/<motion>/{count,trials,rate}``), ``<out>/videos/<motion>_trial<k>.mp4`` for the
@@ -156,6 +160,10 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="Lightning checkpoint (.ckpt) of a model; several: run as an ensemble")
     src.add_argument("--run-id", nargs="+",
                      help="MLflow run whose checkpoint to evaluate; several: run as an ensemble")
+    src.add_argument("--runs-of", metavar="EXPERIMENT",
+                     help="the fits of EXPERIMENT (its newest FINISHED training run per model "
+                          "and seed; narrowed by --model, --seeds, --of-lever) in place of "
+                          "--run-id's ids")
     src.add_argument("--expert", action="store_true", help="evaluate the scripted expert")
     src.add_argument("--mean-plan", type=Path, metavar="DATASET",
                      help="the blind reference: each motion's mean training command sequence "
@@ -170,6 +178,13 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="evaluate every --run-id's run on its own, ordered by seed (in "
                         "<out>/<model>-s<seed>/; with --track, one run each): e.g. a table's "
                         "fits on the selection layouts as a lever's baseline")
+    p.add_argument("--model", nargs="+", dest="models", metavar="MODEL",
+                   help="with --runs-of: these models' fits only (default: every model)")
+    p.add_argument("--seeds", nargs="+", type=int, metavar="SEED",
+                   help="with --runs-of: these seeds only, each required for every model")
+    p.add_argument("--of-lever", metavar="LEVER",
+                   help="with --runs-of: the fits of this lever (tag dava.lever); needed where "
+                        "the experiment holds fits of one model and seed under several levers")
     p.add_argument("--artifact-path", help="checkpoint path inside the run (default: last.ckpt)")
     p.add_argument("--tracking-uri", help="MLflow store (default: the repo's sqlite file)")
     p.add_argument("--layouts", nargs="+", metavar="[MOTION=]FILE",
@@ -437,26 +452,95 @@ def by_seed(client: Any, run_ids: Sequence[str]) -> list[str]:
     return sorted(run_ids, key=lambda r: seeds[r])
 
 
+def runs_of(client: Any, experiment: str, models: Sequence[str] | None = None,
+            seeds: Sequence[int] | None = None, lever: str | None = None) -> list[str]:
+    """The run ids of ``experiment``'s fits: FINISHED training runs (those that own their
+    checkpoint, not tracked evaluations of another run's), the newest per model and seed,
+    of ``models`` and ``seeds`` (default: all) and of ``lever`` (``None``: any, but one).
+    A requested model and seed without a fit, or one fitted under several levers with no
+    ``lever`` given, is refused, naming what to pass."""
+    from dava_core.experiments.report import ReportError, load_runs
+
+    try:
+        runs = load_runs(client, experiment)
+    except ReportError as exc:
+        raise EvalInputError(f"--runs-of {experiment}: {exc}") from None
+    fits = runs[(runs["status"] == "FINISHED") & (runs["source_run"].astype(str) == "")
+                & runs["seed"].notna()]
+    if lever is not None:
+        fits = fits[fits["lever"] == lever]
+    if models:
+        fits = fits[fits["model"].isin(models)]
+    if seeds:
+        fits = fits[fits["seed"].isin(seeds)]
+    what = f"--runs-of {experiment}" + (f" --of-lever {lever}" if lever is not None else "")
+    if fits.empty:
+        of = f" of {', '.join(models)}" if models else ""
+        at = f" at seeds {' '.join(map(str, seeds))}" if seeds else ""
+        raise EvalInputError(f"{what}: no finished fit{of}{at}")
+    fits = fits.assign(seed=fits["seed"].astype(int))
+    levers = fits.groupby(["model", "seed"])["lever"].nunique()
+    mixed = levers[levers > 1]
+    if not mixed.empty:
+        model, seed = mixed.index[0]
+        found = sorted(fits[(fits["model"] == model) & (fits["seed"] == seed)]["lever"])
+        raise EvalInputError(f"{what}: {model} seed {seed} was fitted under several levers "
+                             f"({', '.join(repr(x) for x in found)}); choose one with "
+                             "--of-lever")
+    wanted = [(m, s) for m in (models or sorted(set(fits["model"])))
+              for s in (seeds or sorted(set(fits.loc[fits["model"] == m, "seed"])))]
+    have = set(zip(fits["model"], fits["seed"], strict=True))
+    missing = [f"{m} seed {s}" for m, s in wanted if (m, s) not in have]
+    if missing:
+        raise EvalInputError(f"{what}: no finished fit of {', '.join(missing)}")
+    newest = fits.sort_values("start_time", ascending=False).drop_duplicates(["model", "seed"])
+    newest = newest.sort_values(["model", "seed"])
+    return [str(r) for r in newest["run_id"]]
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """dava-eval's command line as a namespace: what :func:`evaluate_and_record` takes."""
-    return _build_parser().parse_args(argv)
+    args = _build_parser().parse_args(argv)
+    if args.runs_of is None and (args.models or args.seeds or args.of_lever is not None):
+        _build_parser().error("--model, --seeds and --of-lever narrow --runs-of; give it too")
+    return args
+
+
+def resolve_runs_of(args: argparse.Namespace, client: Any = None) -> argparse.Namespace:
+    """``args`` with ``--runs-of``'s fits as ``run_id`` (unchanged without it)."""
+    if args.runs_of is None:
+        return args
+    from dava_core.experiments import tracking as tr
+
+    client = client or tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
+    ids = runs_of(client, args.runs_of, args.models, args.seeds, args.of_lever)
+    print(f"dava-eval: --runs-of {args.runs_of}: {len(ids)} fit(s) {' '.join(r[:8] for r in ids)}")
+    return argparse.Namespace(**{**vars(args), "run_id": ids, "runs_of": None})
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
+    from dava_core.experiments import tracking as tr
+    client = None
+    if args.runs_of is not None:
+        try:
+            client = tr.RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
+            args = resolve_runs_of(args, client)
+        except (tr.TrackingError, EvalInputError) as exc:
+            print(f"dava-eval: error: {exc}", file=sys.stderr)
+            return 2
     if args.ensemble_size is None and not args.each:
-        return evaluate_and_record(args)
+        return evaluate_and_record(args, client)
     flag = "--each" if args.each else "--ensemble-size"
     if args.each and args.ensemble_size is not None:
         print("dava-eval: error: give --each or --ensemble-size, not both", file=sys.stderr)
         return 2
     if not args.run_id:
-        print(f"dava-eval: error: {flag} splits --run-id's runs; give --run-id",
+        print(f"dava-eval: error: {flag} splits --run-id's runs; give --run-id or --runs-of",
               file=sys.stderr)
         return 2
-    from dava_core.experiments import tracking as tr
     try:  # every group is checked before the first trial runs
-        client = tr.RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
+        client = client or tr.RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
         groups = ([[r] for r in by_seed(client, args.run_id)] if args.each
                   else ensemble_groups(client, args.run_id, args.ensemble_size))
         named = [source_tags(client, group)[:2] for group in groups]
