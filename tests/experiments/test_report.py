@@ -456,6 +456,21 @@ def test_provenance_names_training_commits_and_counts_only_recorded_values() -> 
     assert "- **Warning: the table mixes 2 datasets.**" in report.provenance_lines(mixed, none)
 
 
+def test_provenance_names_the_fits_an_evaluation_run_read() -> None:
+    """An ensemble table's runs name their members' run ids (a run's own config where it has
+    one); with no learning curve the report says where the curves are."""
+    used = _used({"run_id": "e0", "config_hash": "", "source_run": "m0 m1 m2"},
+                 {"run_id": "f1", "seed": 1, "source_run": ""},
+                 {"run_id": "x", "model": "expert", "config_hash": "", "source_run": ""})
+    lines = report.provenance_lines(used, pd.DataFrame())
+    assert "  - active_layered seed 0: `e0` (evaluates the checkpoints of `m0`, `m1`, `m2`)" \
+        in lines
+    assert "  - active_layered seed 1: `f1` (config h)" in lines
+    assert "  - expert seed 0: `x` (no config recorded)" in lines
+    assert "trained in other runs" in report.no_curve_note(used)
+    assert "other runs" not in report.no_curve_note(used.iloc[1:])
+
+
 def _lever_runs(client, experiment: str, counts: dict[tuple[str, int], tuple[int, ...]],
                 model: str = "active_layered") -> None:
     """Finished runs of ``model`` on the selection layouts, one per (lever, seed)."""

@@ -406,6 +406,17 @@ def _tex_table(df: pd.DataFrame, caption: str) -> str:
     return "\n".join(out)
 
 
+def no_curve_note(used: pd.DataFrame) -> str:
+    """What the report says where no run logged a learning curve: evaluations of checkpoints
+    trained elsewhere (an ensemble table) have theirs in the source runs."""
+    sources = used.get("source_run", pd.Series(dtype=str)).astype(str)
+    if (sources != "").any():
+        return (f"No run logged `{tr.VAL_LOSS_JOINT}`: the model cells evaluate checkpoints "
+                "trained in other runs (Provenance names them), whose learning curves are in "
+                "those runs and their table's report.")
+    return f"No run logged `{tr.VAL_LOSS_JOINT}`."
+
+
 def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
     """Markdown bullet lines: commits, checksums, presets, run ids, excluded runs."""
 
@@ -438,7 +449,11 @@ def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
                      "trained at other commits than they were evaluated at).**")
     lines.append("- Runs used:")
     for r in used.itertuples():
-        lines.append(f"  - {r.model} seed {r.seed}: `{r.run_id}` (config {r.config_hash})")
+        sources = str(getattr(r, "source_run", "") or "").split()
+        what = (f"evaluates the checkpoint{'s' if len(sources) > 1 else ''} of "
+                f"{', '.join(f'`{x}`' for x in sources)}" if sources
+                else f"config {r.config_hash}" if r.config_hash else "no config recorded")
+        lines.append(f"  - {r.model} seed {r.seed}: `{r.run_id}` ({what})")
     if len(excluded):
         lines.append("- Runs excluded:")
         for r in excluded.itertuples():
@@ -638,7 +653,7 @@ def write_report(client: MlflowClient, experiment: str, out: Path,
         "success rate at the first selection layouts during training "
         "(`eval.curve_every_n_epochs`).", "",
         "![learning curves](learning_curves.png)" if has_fig
-        else f"No run logged `{tr.VAL_LOSS_JOINT}`.", "",
+        else no_curve_note(used), "",
         "## Provenance", "", *provenance_lines(used, excluded), "",
     ]
     files.md.write_text("\n".join(md))
