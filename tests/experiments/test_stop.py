@@ -22,9 +22,11 @@ PARENT = textwrap.dedent("""
     import multiprocessing as mp, signal, sys, time
     from pathlib import Path
 
-    def worker(out, deaf):
+    def worker(out, deaf, late):
         from dava_core.experiments import stop
         Path(out).write_text("worker? %s" % stop.is_worker_process())
+        if late:  # the parent is killed before the watcher starts
+            time.sleep(2.0)
         asked = []
         signal.signal(signal.SIGTERM, lambda *_: asked.append(1))
         stop.stop_with_parent(poll_s=0.1, grace_s=1.0)
@@ -36,8 +38,8 @@ PARENT = textwrap.dedent("""
                     raise SystemExit(1)
 
     if __name__ == "__main__":
-        deaf = sys.argv[2] == "deaf"
-        p = mp.get_context("spawn").Process(target=worker, args=(sys.argv[1], deaf))
+        deaf, late = sys.argv[2] == "deaf", sys.argv[3] == "late"
+        p = mp.get_context("spawn").Process(target=worker, args=(sys.argv[1], deaf, late))
         p.start()
         print(p.pid, flush=True)
         time.sleep(60)
@@ -65,15 +67,18 @@ def _gone(pid: int, timeout_s: float = 10.0) -> bool:
     return False
 
 
-@pytest.mark.parametrize("deaf", [False, True])
-def test_a_worker_stops_once_its_parent_is_killed(tmp_path: Path, deaf: bool) -> None:
+@pytest.mark.parametrize(("deaf", "late"), [(False, False), (True, False), (False, True)])
+def test_a_worker_stops_once_its_parent_is_killed(tmp_path: Path, deaf: bool,
+                                                  late: bool) -> None:
     """A worker that acts on SIGTERM stops at its next step and its process exits (a loky
-    worker would wait for the next job); one that does not is ended after the grace period."""
+    worker would wait for the next job); one that does not is ended after the grace period;
+    one whose parent died before its watcher started stops too (under load a job may start
+    the watcher seconds after the worker started)."""
     out = tmp_path / "worker.txt"
     script = tmp_path / "parent.py"
     script.write_text(PARENT)
-    parent = subprocess.Popen([sys.executable, str(script), str(out), "deaf" if deaf else "-"],
-                              stdout=subprocess.PIPE, text=True)
+    parent = subprocess.Popen([sys.executable, str(script), str(out), "deaf" if deaf else "-",
+                               "late" if late else "-"], stdout=subprocess.PIPE, text=True)
     try:
         worker_pid = int(parent.stdout.readline())
         assert _wait_for(out, "worker?") == "worker? True"

@@ -61,12 +61,22 @@ def exit_if_orphaned() -> Iterator[None]:
             _leave()
 
 
+def _starting_parent() -> int:
+    """The pid of the process that started this one: multiprocessing's record of it where
+    there is one (not ``os.getppid()`` now, which is already init's if the parent has died)."""
+    started_by = multiprocessing.parent_process()
+    pid = getattr(started_by, "pid", None)
+    return pid if isinstance(pid, int) and pid > 0 else os.getppid()
+
+
 def stop_with_parent(poll_s: float = 2.0, grace_s: float = 30.0) -> threading.Thread:
     """Start a daemon thread that sends this process SIGTERM once its parent has died (once per
     process; a second call returns the running thread).
 
     A process whose parent dies is re-parented (to init or a subreaper), so ``os.getppid()``
-    changes; that is checked every ``poll_s`` seconds. Should the job not have ended
+    changes; that is checked every ``poll_s`` seconds against the pid of the process that
+    started this one (``multiprocessing.parent_process()``, the loky or multiprocessing parent),
+    so a parent that died before the watcher started is seen at the first poll. Should the job not have ended
     ``grace_s`` seconds after the signal (stuck in native code), the process exits anyway.
     Call it only in a worker (:func:`is_worker_process`). Returns the thread."""
     global _watcher
@@ -74,7 +84,7 @@ def stop_with_parent(poll_s: float = 2.0, grace_s: float = 30.0) -> threading.Th
         raise ValueError(f"poll_s must be > 0 seconds, got {poll_s}")
     if _watcher is not None and _watcher.is_alive():
         return _watcher
-    parent = os.getppid()
+    parent = _starting_parent()
 
     def watch() -> None:
         stop = threading.Event()
