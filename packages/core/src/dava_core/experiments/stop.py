@@ -76,8 +76,9 @@ def stop_with_parent(poll_s: float = 2.0, grace_s: float = 30.0) -> threading.Th
     A process whose parent dies is re-parented (to init or a subreaper), so ``os.getppid()``
     changes; that is checked every ``poll_s`` seconds against the pid of the process that
     started this one (``multiprocessing.parent_process()``, the loky or multiprocessing parent),
-    so a parent that died before the watcher started is seen at the first poll. Should the job not have ended
-    ``grace_s`` seconds after the signal (stuck in native code), the process exits anyway.
+    so a parent that died before the watcher started is seen at the first poll. Should the
+    job not have ended ``grace_s`` seconds after the signal (stuck in native code), the
+    process exits anyway.
     Call it only in a worker (:func:`is_worker_process`). Returns the thread."""
     global _watcher
     if poll_s <= 0:
