@@ -34,25 +34,20 @@ from dava_core.evaluation.layout_sets import LAYOUT_SETS
 from dava_core.experiments import evaluate_cli
 from dava_core.experiments import tracking as tr
 from dava_core.experiments.evaluate_cli import EvalInputError
+from dava_core.experiments.fits import FitSelectionError, newest_fits
 from dava_core.experiments.report import ReportError, load_runs
 
 PROG = "dava-ensembles"
 
 
 def member_runs(runs: pd.DataFrame, lever: str | None = None) -> dict[str, list[tuple[int, str]]]:
-    """``{model: [(seed, run_id), ...]}`` sorted by seed: the FINISHED training runs (no
-    ``dava.source_run``: not an evaluation of another run's checkpoint) of the table's models,
-    the newest per model and seed; with ``lever``, only the runs tagged with it."""
-    ok = runs[(runs["status"] == "FINISHED") & (runs["source_run"] == "")
-              & ~runs["model"].isin(tr.REFERENCES) & runs["seed"].notna()]
-    if lever is not None:
-        ok = ok[ok["lever"] == lever]
-    ok = ok.sort_values("start_time", ascending=False).drop_duplicates(["model", "seed"])
-    out: dict[str, list[tuple[int, str]]] = {}
-    for model, group in ok.groupby("model"):
-        out[str(model)] = sorted((int(s), str(r)) for s, r in zip(group["seed"], group["run_id"],
-                                                                strict=True))
-    return out
+    """``{model: [(seed, run_id), ...]}`` sorted by seed: the experiment's fits
+    (:func:`dava_core.experiments.fits.newest_fits`); with ``lever``, only the runs tagged
+    with it (without, fits of one model and seed under two levers are refused)."""
+    ok = newest_fits(runs, lever)
+    return {str(model): [(int(s), str(r)) for s, r in zip(group["seed"], group["run_id"],
+                                                           strict=True)]
+            for model, group in ok.groupby("model")}
 
 
 def tracked_ensembles(runs: pd.DataFrame | None, layout_set: str, lever: str | None
@@ -202,7 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         planned = {(m, ",".join(str(seeds[m][r]) for r in g)): g
                    for m, model_groups in groups.items() for g in model_groups}
         check_track(done, planned, track)
-    except (tr.TrackingError, EvalInputError, ReportError) as exc:
+    except (tr.TrackingError, EvalInputError, ReportError, FitSelectionError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     common = ["--layout-set", args.layout_set, "--data", str(data), "--videos", "0", "--quiet",

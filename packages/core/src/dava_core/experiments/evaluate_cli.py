@@ -454,48 +454,23 @@ def by_seed(client: Any, run_ids: Sequence[str]) -> list[str]:
 
 def runs_of(client: Any, experiment: str, models: Sequence[str] | None = None,
             seeds: Sequence[int] | None = None, lever: str | None = None) -> list[str]:
-    """The run ids of ``experiment``'s fits: FINISHED training runs (those that own their
-    checkpoint, not tracked evaluations of another run's), the newest per model and seed,
-    of ``models`` and ``seeds`` (default: all) and of ``lever`` (``None``: any, but one).
-    A requested model and seed without a fit, or one fitted under several levers with no
-    ``lever`` given, is refused, naming what to pass."""
+    """The run ids of ``experiment``'s fits (:func:`dava_core.experiments.fits.newest_fits`:
+    FINISHED training runs, not tracked evaluations of another run's checkpoint, the newest
+    per model and seed) of ``models`` and ``seeds`` (default: all) and of ``lever`` (``None``:
+    any, but one per model and seed), ordered by model and seed. A requested model and seed
+    without a fit, or one fitted under several levers with no ``lever``, is refused."""
+    from dava_core.experiments.fits import FitSelectionError, newest_fits
     from dava_core.experiments.report import ReportError, load_runs
 
-    try:
-        runs = load_runs(client, experiment)
-    except ReportError as exc:
-        raise EvalInputError(f"--runs-of {experiment}: {exc}") from None
-    fits = runs[(runs["status"] == "FINISHED") & (runs["source_run"].astype(str) == "")
-                & runs["seed"].notna()]
-    if lever is not None:
-        fits = fits[fits["lever"] == lever]
-    if models:
-        fits = fits[fits["model"].isin(models)]
-    if seeds:
-        fits = fits[fits["seed"].isin(seeds)]
     what = f"--runs-of {experiment}" + (f" --of-lever {lever}" if lever is not None else "")
+    try:
+        fits = newest_fits(load_runs(client, experiment), lever, models, seeds,
+                           lever_flag="--of-lever")
+    except (ReportError, FitSelectionError) as exc:
+        raise EvalInputError(f"{what}: {exc}") from None
     if fits.empty:
-        of = f" of {', '.join(models)}" if models else ""
-        at = f" at seeds {' '.join(map(str, seeds))}" if seeds else ""
-        raise EvalInputError(f"{what}: no finished fit{of}{at}")
-    fits = fits.assign(seed=fits["seed"].astype(int))
-    levers = fits.groupby(["model", "seed"])["lever"].nunique()
-    mixed = levers[levers > 1]
-    if not mixed.empty:
-        model, seed = mixed.index[0]
-        found = sorted(fits[(fits["model"] == model) & (fits["seed"] == seed)]["lever"])
-        raise EvalInputError(f"{what}: {model} seed {seed} was fitted under several levers "
-                             f"({', '.join(repr(x) for x in found)}); choose one with "
-                             "--of-lever")
-    wanted = [(m, s) for m in (models or sorted(set(fits["model"])))
-              for s in (seeds or sorted(set(fits.loc[fits["model"] == m, "seed"])))]
-    have = set(zip(fits["model"], fits["seed"], strict=True))
-    missing = [f"{m} seed {s}" for m, s in wanted if (m, s) not in have]
-    if missing:
-        raise EvalInputError(f"{what}: no finished fit of {', '.join(missing)}")
-    newest = fits.sort_values("start_time", ascending=False).drop_duplicates(["model", "seed"])
-    newest = newest.sort_values(["model", "seed"])
-    return [str(r) for r in newest["run_id"]]
+        raise EvalInputError(f"{what}: no finished fit")
+    return [str(r) for r in fits["run_id"]]
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
