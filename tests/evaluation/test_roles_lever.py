@@ -54,7 +54,8 @@ def test_roles_of_a_lever_read_its_runs_on_the_selection_layouts(tiny_checkpoint
     for _, rows in frame.groupby(["run_id", "source"]):
         assert list(rows["head"]) == [0, 1, 2, 3]
     text = md.read_text()
-    assert "lever `L`" in text and f"checkpoint of run `{table_fit}`" in text
+    assert "lever `L`" in text
+    assert f"MLflow run `{evaluation}` (evaluates the checkpoint of run `{table_fit}`)" in text
 
     with pytest.raises(ReportError, match="no run of lever 'nope'"):
         runs_for_roles(client, "levers", "nope")

@@ -199,14 +199,18 @@ def write_roles(client: tr.MlflowClient, experiment: str, data_path: Path, out: 
     lines.append("")
     for (model, seed, source), rows in groups:
         lines += [f"## {model}, seed {seed}: {source}", "", _md_table(_model_table(rows)), ""]
-    commits = sorted(set(used["commit"].astype(str)))
+    # a tracked evaluation's checkpoint was trained at its source run's commit
+    trained = used["source_commit"].astype(str).where(used["source_commit"].astype(str) != "",
+                                                      used["commit"].astype(str))
+    commits = sorted({c for cs in trained for c in cs.split()})
+    sources = dict(zip(used["run_id"], used["checkpoint_run"], strict=True))
     runs = frame.drop_duplicates("run_id")
     lines += ["## Provenance", "",
-              *[f"- {r.model} seed {r.seed}: MLflow run `{r.run_id}`" for r in runs.itertuples()],
-              *([] if lever is None else
-                [f"- {r.model} seed {r.seed}: checkpoint of run `{r.checkpoint_run}`"
-                 for r in used.itertuples() if r.checkpoint_run != r.run_id]),
-              f"- commit(s) of the runs: {', '.join(f'`{c}`' for c in commits)}",
+              *[f"- {r.model} seed {r.seed}: MLflow run `{r.run_id}`"
+                + (f" (evaluates the checkpoint of run `{sources[r.run_id]}`)"
+                   if sources.get(r.run_id, r.run_id) != r.run_id else "")
+                for r in runs.itertuples()],
+              f"- checkpoints trained at commit(s): {', '.join(f'`{c}`' for c in commits)}",
               f"- dataset: `{tr.workspace_label(data_path)}`", ""]
     md.write_text("\n".join(lines))
     return md, csv
