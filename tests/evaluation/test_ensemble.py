@@ -221,7 +221,7 @@ def test_each_evaluates_every_run_alone_and_refuses_a_repeated_seed_first(tiny_c
 def test_runs_of_an_experiment_resolve_to_its_newest_fits_of_the_lever_asked(
         tiny_checkpoint, checkpoint_store, tmp_path: Path, capsys) -> None:
     """--runs-of E: the newest FINISHED training run per model and seed (no tracked
-    evaluation, no superseded fit), narrowed by --model/--seeds/--of-lever; a model and seed
+    evaluation, no superseded fit), narrowed by --models/--fit-seeds/--of-lever; a model and seed
     fitted under two levers, a missing seed, or a narrowing flag without --runs-of are refused
     before any trial."""
     from dava_core.experiments import tracking as tr
@@ -246,13 +246,13 @@ def test_runs_of_an_experiment_resolve_to_its_newest_fits_of_the_lever_asked(
               "--motions", "picking", "--trials", "1", "--horizon", "2", "--videos", "0",
               "--quiet", "--tracking-uri", uri]
     out = tmp_path / "eval"
-    for extra, message in ((["--model", "active_layered"], "several levers ('L', 'M')"),
-                           (["--of-lever", "L", "--seeds", "0", "1"],
+    for extra, message in ((["--models", "active_layered"], "several levers ('L', 'M')"),
+                           (["--of-lever", "L", "--fit-seeds", "0", "1"],
                             "no finished fit of active_layered seed 1, vanilla_fcn seed 1")):
         assert main([*common, *extra, "--each", "--out", str(out)]) == 2
         assert message in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        main(["--run-id", a0, "--model", "active_layered"])
+        main(["--run-id", a0, "--models", "active_layered"])
     assert "narrow --runs-of" in capsys.readouterr().err
     assert not out.exists()
 

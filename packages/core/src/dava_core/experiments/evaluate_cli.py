@@ -21,8 +21,8 @@
     dava-eval --run-id R0 R1 R2 --each --layout-set selection --data data/quick32.h5 \
         --track levers-quick --lever L  # each run alone (<out>/<model>-s<seed>/, one run each):
                                         # a table's fits on the selection set as a baseline
-    dava-eval --runs-of table1-quick32_target_e200 --model passive_layered fcn_attention \
-        --seeds 0 1 2 --each --layout-set selection --data data/quick32.h5 \
+    dava-eval --runs-of table1-quick32_target_e200 --models passive_layered fcn_attention \
+        --fit-seeds 0 1 2 --each --layout-set selection --data data/quick32.h5 \
         --track levers-quick --lever attention_target_e200   # the same, by experiment and model
         # (the newest FINISHED fit per model and seed; --of-lever L: a lever's fits)
 
@@ -162,7 +162,7 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="MLflow run whose checkpoint to evaluate; several: run as an ensemble")
     src.add_argument("--runs-of", metavar="EXPERIMENT",
                      help="the fits of EXPERIMENT (its newest FINISHED training run per model "
-                          "and seed; narrowed by --model, --seeds, --of-lever) in place of "
+                          "and seed; narrowed by --models, --fit-seeds, --of-lever) in place of "
                           "--run-id's ids")
     src.add_argument("--expert", action="store_true", help="evaluate the scripted expert")
     src.add_argument("--mean-plan", type=Path, metavar="DATASET",
@@ -178,9 +178,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="evaluate every --run-id's run on its own, ordered by seed (in "
                         "<out>/<model>-s<seed>/; with --track, one run each): e.g. a table's "
                         "fits on the selection layouts as a lever's baseline")
-    p.add_argument("--model", nargs="+", dest="models", metavar="MODEL",
+    p.add_argument("--models", nargs="+", metavar="MODEL",
                    help="with --runs-of: these models' fits only (default: every model)")
-    p.add_argument("--seeds", nargs="+", type=int, metavar="SEED",
+    p.add_argument("--fit-seeds", nargs="+", type=int, metavar="SEED",
                    help="with --runs-of: these seeds only, each required for every model")
     p.add_argument("--of-lever", metavar="LEVER",
                    help="with --runs-of: the fits of this lever (tag dava.lever); needed where "
@@ -476,8 +476,8 @@ def runs_of(client: Any, experiment: str, models: Sequence[str] | None = None,
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """dava-eval's command line as a namespace: what :func:`evaluate_and_record` takes."""
     args = _build_parser().parse_args(argv)
-    if args.runs_of is None and (args.models or args.seeds or args.of_lever is not None):
-        _build_parser().error("--model, --seeds and --of-lever narrow --runs-of; give it too")
+    if args.runs_of is None and (args.models or args.fit_seeds or args.of_lever is not None):
+        _build_parser().error("--models, --fit-seeds and --of-lever narrow --runs-of; give it too")
     return args
 
 
@@ -488,7 +488,7 @@ def resolve_runs_of(args: argparse.Namespace, client: Any = None) -> argparse.Na
     from dava_core.experiments import tracking as tr
 
     client = client or tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
-    ids = runs_of(client, args.runs_of, args.models, args.seeds, args.of_lever)
+    ids = runs_of(client, args.runs_of, args.models, args.fit_seeds, args.of_lever)
     print(f"dava-eval: --runs-of {args.runs_of}: {len(ids)} fit(s) {' '.join(r[:8] for r in ids)}")
     return argparse.Namespace(**{**vars(args), "run_id": ids, "runs_of": None})
 
