@@ -481,13 +481,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def resolve_runs_of(args: argparse.Namespace, client: Any = None) -> argparse.Namespace:
-    """``args`` with ``--runs-of``'s fits as ``run_id`` (unchanged without it)."""
-    if args.runs_of is None:
-        return args
-    from dava_core.experiments import tracking as tr
-
-    client = client or tr.connect(tr.resolve_tracking_uri(args.tracking_uri))
+def resolve_runs_of(args: argparse.Namespace, client: Any) -> argparse.Namespace:
+    """``args`` with ``--runs-of``'s fits (read through ``client``) as ``run_id``."""
     ids = runs_of(client, args.runs_of, args.models, args.fit_seeds, args.of_lever)
     print(f"dava-eval: --runs-of {args.runs_of}: {len(ids)} fit(s) {' '.join(r[:8] for r in ids)}")
     return argparse.Namespace(**{**vars(args), "run_id": ids, "runs_of": None})
@@ -495,9 +490,12 @@ def resolve_runs_of(args: argparse.Namespace, client: Any = None) -> argparse.Na
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
-    from dava_core.experiments import tracking as tr
+    if args.each and args.ensemble_size is not None:
+        print("dava-eval: error: give --each or --ensemble-size, not both", file=sys.stderr)
+        return 2
     client = None
     if args.runs_of is not None:
+        from dava_core.experiments import tracking as tr
         try:
             client = tr.RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
             args = resolve_runs_of(args, client)
@@ -507,13 +505,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.ensemble_size is None and not args.each:
         return evaluate_and_record(args, client)
     flag = "--each" if args.each else "--ensemble-size"
-    if args.each and args.ensemble_size is not None:
-        print("dava-eval: error: give --each or --ensemble-size, not both", file=sys.stderr)
-        return 2
     if not args.run_id:
         print(f"dava-eval: error: {flag} splits --run-id's runs; give --run-id or --runs-of",
               file=sys.stderr)
         return 2
+    from dava_core.experiments import tracking as tr
     try:  # every group is checked before the first trial runs
         client = client or tr.RunCache(tr.connect(tr.resolve_tracking_uri(args.tracking_uri)))
         groups = ([[r] for r in by_seed(client, args.run_id)] if args.each
