@@ -59,3 +59,6 @@ def test_roles_of_a_lever_read_its_runs_on_the_selection_layouts(tiny_checkpoint
 
     with pytest.raises(ReportError, match="no run of lever 'nope'"):
         runs_for_roles(client, "levers", "nope")
+    _run(client, exp, model="vanilla_fcn", lever="headless", checksum=sum_)
+    with pytest.raises(ReportError, match=r"\+lever=headless eval.layout_set=selection"):
+        runs_for_roles(client, "levers", "headless")

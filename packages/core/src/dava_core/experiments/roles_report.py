@@ -92,9 +92,13 @@ def runs_for_roles(client: tr.MlflowClient, experiment: str, lever: str | None =
     used, _ = select_runs(runs, "test" if lever is None else "selection")
     used = used[used["model"].map(has_heads)].reset_index(drop=True)
     if used.empty:
-        what = f"lever {lever!r} of {experiment!r}" if lever else f"experiment {experiment!r}"
-        raise ReportError(f"{what} has no finished run of a model with attention; train one "
-                          "first (make table)")
+        if lever:
+            raise ReportError(f"lever {lever!r} of {experiment!r} has no finished run of a model "
+                              "with attention on the selection layouts; train one first "
+                              f"(dava-train ... model=active_layered +lever={lever} "
+                              "eval.layout_set=selection, sweeps/lever/README.md)")
+        raise ReportError(f"experiment {experiment!r} has no finished run of a model with "
+                          "attention; train one first (make table)")
     several = used[used["source_run"].astype(str).str.contains(" ")]
     if not several.empty:
         raise ReportError(f"runs {', '.join(several['run_id'])} evaluated ensembles; Table II "
