@@ -280,15 +280,22 @@ def _verdict(p_above: float, p_below: float, what: str) -> str:
     return f"≈ {what}"  # indistinguishable at ALPHA (one-sided, either way)
 
 
+def one_sided_tests(k: int, n: int, k2: int, n2: int, label: str) -> tuple[float, float, str]:
+    """k/n against k2/n2: (p that the rate is higher, p that it is lower, both one-sided
+    Fisher, and the verdict ``above <label>``, ``below <label>`` or ``≈ <label>``)."""
+    pa, pb = one_sided_p(k, n, k2, n2), one_sided_p(k2, n2, k, n)
+    return pa, pb, _verdict(pa, pb, label)
+
+
 def versus(k: int, n: int, k2: int, n2: int, key: str, label: str) -> dict[str, object]:
     """Rate k/n against k2/n2 as columns suffixed ``key``: ``diff_vs_<key>`` with its Newcombe
     interval (``_low``, ``_high``), ``p_above_<key>`` / ``p_below_<key>`` (one-sided Fisher)
-    and the verdict ``vs_<key>`` (``above <label>``, ``below <label>`` or ``≈ <label>``)."""
+    and the verdict ``vs_<key>`` (:func:`one_sided_tests`)."""
     lo, hi = newcombe_interval(k, n, k2, n2)
-    pa, pb = one_sided_p(k, n, k2, n2), one_sided_p(k2, n2, k, n)
+    pa, pb, verdict = one_sided_tests(k, n, k2, n2, label)
     return {f"diff_vs_{key}": k / n - k2 / n2, f"diff_vs_{key}_low": lo,
             f"diff_vs_{key}_high": hi, f"p_above_{key}": pa, f"p_below_{key}": pb,
-            f"vs_{key}": _verdict(pa, pb, label)}
+            f"vs_{key}": verdict}
 
 
 def comparison_frame(cells: dict[str, dict[str, Cell | None]]) -> pd.DataFrame:
@@ -417,6 +424,13 @@ def no_curve_note(used: pd.DataFrame) -> str:
     return f"No run logged `{tr.VAL_LOSS_JOINT}`."
 
 
+def training_commits(used: pd.DataFrame) -> list[str]:
+    """The commits the runs' checkpoints were trained at, sorted: a tracked evaluation's
+    ``source_commit`` (those of its checkpoints), a fit's own ``commit``."""
+    return sorted({c for r in used.itertuples()
+                   for c in str(getattr(r, "source_commit", "") or r.commit).split() if c})
+
+
 def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
     """Markdown bullet lines: commits, checksums, presets, run ids, excluded runs."""
 
@@ -429,9 +443,7 @@ def provenance_lines(used: pd.DataFrame, excluded: pd.DataFrame) -> list[str]:
 
     commits = sorted({f"{r.commit}{' (dirty)' if r.dirty else ''}" for r in used.itertuples()
                       if r.commit}) or ["(none recorded)"]
-    # an evaluation of checkpoints names the commit(s) they were trained at; a fit is its own
-    trained = sorted({c for r in used.itertuples()
-                      for c in str(getattr(r, "source_commit", "") or r.commit).split() if c})
+    trained = training_commits(used)
     lines = [
         f"- Commit(s): {', '.join(commits)}",
         f"- Dataset checksum(s): {', '.join(uniq('dataset_checksum'))}",
@@ -769,14 +781,14 @@ def lever_frame(runs: pd.DataFrame, layout_set: str = "selection",
         if base is not None and lever != baseline:
             kb, nb = base.count, base.trials
             lo, hi = newcombe_interval(k, n, kb, nb)
-            pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
+            pa, pb, verdict = one_sided_tests(k, n, kb, nb, baseline)
+            # not versus(): diff_low/diff_high are the names --record reads from older tables
             row.update(diff_vs_baseline=k / n - kb / nb, diff_low=lo, diff_high=hi,
-                       p_above_baseline=pa, p_below_baseline=pb,
-                       vs_baseline=_verdict(pa, pb, baseline))
+                       p_above_baseline=pa, p_below_baseline=pb, vs_baseline=verdict)
         if model not in REFERENCES and len(blinds.get(motion, [])) == 1:
             kb, nb = blinds[motion][0].count, blinds[motion][0].trials
-            pa, pb = one_sided_p(k, n, kb, nb), one_sided_p(kb, nb, k, n)
-            row.update(p_above_blind=pa, p_below_blind=pb, vs_blind=_verdict(pa, pb, "blind"))
+            pa, pb, verdict = one_sided_tests(k, n, kb, nb, "blind")
+            row.update(p_above_blind=pa, p_below_blind=pb, vs_blind=verdict)
         # under one lever, the models against each other: what Table I's A+L column asks,
         # on the selection layouts (a lever applied alike to several models)
         al = pooled.get((lever, PROPOSED, motion))

@@ -36,7 +36,13 @@ import pandas as pd
 
 from dava_core.analysis.attention_roles import MOTION_TYPES, assign_roles, demo_motion_types
 from dava_core.experiments import tracking as tr
-from dava_core.experiments.report import ReportError, _md_table, load_runs, select_runs
+from dava_core.experiments.report import (
+    ReportError,
+    _md_table,
+    load_runs,
+    select_runs,
+    training_commits,
+)
 
 DEMOS = "demonstrations (teacher-forced)"
 
@@ -77,6 +83,12 @@ def closed_loop_record(policy: object, layouts: dict[str, list], out: Path
     return coords, eps, types
 
 
+def roles_layout_set(lever: str | None) -> str:
+    """The layouts Table II's runs were evaluated on and its trials run on: the test set for
+    a Table I experiment, the selection set for a lever's runs."""
+    return "test" if lever is None else "selection"
+
+
 def runs_for_roles(client: tr.MlflowClient, experiment: str, lever: str | None = None
                    ) -> pd.DataFrame:
     """The runs Table II reads: the Table I report's runs of ``experiment`` (test layouts),
@@ -89,7 +101,7 @@ def runs_for_roles(client: tr.MlflowClient, experiment: str, lever: str | None =
         if runs.empty:
             raise ReportError(f"experiment {experiment!r} has no run of lever {lever!r}; "
                               "dava-report --experiment ... --levers lists its levers")
-    used, _ = select_runs(runs, "test" if lever is None else "selection")
+    used, _ = select_runs(runs, roles_layout_set(lever))
     used = used[used["model"].map(has_heads)].reset_index(drop=True)
     if used.empty:
         if lever:
@@ -133,7 +145,7 @@ def roles_frame(client: tr.MlflowClient, experiment: str, data_path: Path,
                           f"{', '.join(stale['run_id'])} trained on (checksum differs); pass "
                           "--data with that file")
     data = read_dataset(data_path)
-    set_name = "test" if lever is None else "selection"
+    set_name = roles_layout_set(lever)
     layouts = layout_set(set_name, trials, eval_seed=seed,
                          collection_seed=dataset_collection_seed(data_path)) if trials else {}
     eps = [ep for split in ("train", "val") for ep in data.splits.get(split, [])]
@@ -203,10 +215,7 @@ def write_roles(client: tr.MlflowClient, experiment: str, data_path: Path, out: 
     lines.append("")
     for (model, seed, source), rows in groups:
         lines += [f"## {model}, seed {seed}: {source}", "", _md_table(_model_table(rows)), ""]
-    # a tracked evaluation's checkpoint was trained at its source run's commit
-    trained = used["source_commit"].astype(str).where(used["source_commit"].astype(str) != "",
-                                                      used["commit"].astype(str))
-    commits = sorted({c for cs in trained for c in cs.split()})
+    commits = training_commits(used)
     sources = dict(zip(used["run_id"], used["checkpoint_run"], strict=True))
     runs = frame.drop_duplicates("run_id")
     lines += ["## Provenance", "",
